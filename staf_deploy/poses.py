@@ -1,0 +1,151 @@
+"""Pose assembly, the paper's Algorithm 1: heatmap peaks joined into people by their PAF scores.
+
+Coordinates are grid coordinates (cell (i, j) has its centre at x=j, y=i). The thresholds are
+parameters with no defaults here: `staf_deploy.tracks.TrackerOptions` is where their values live.
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from staf_deploy.kernels import find_peaks, score_segments
+
+
+class LimbCandidates(NamedTuple):
+    """Candidate connections between two peaks, one per row."""
+    limb: np.ndarray    # (C,) int64 index into the skeleton's limbs
+    peak_a: np.ndarray  # (C,) int64 peak of the limb's first keypoint
+    peak_b: np.ndarray  # (C,) int64 peak of the limb's second keypoint
+    score: np.ndarray   # (C,) float32 line-integral score
+
+
+def peaks_by_keypoint(heatmaps, num_keypoints, keypoint_threshold):
+    """Peaks of the K keypoint channels (the background channel is ignored): (P, 4) float32 rows
+    [x, y, confidence, keypoint], and (K+1,) offsets: keypoint k's peaks are rows offsets[k]:offsets[k+1]."""
+    peaks = find_peaks(np.ascontiguousarray(heatmaps[:num_keypoints], dtype=np.float32),
+                       np.float32(keypoint_threshold))
+    offsets = np.searchsorted(peaks[:, 3], np.arange(num_keypoints + 1), side="left")
+    return peaks, offsets
+
+
+def segments_for_limbs(offsets, limbs):
+    """Every (peak of a, peak of b) pair of every limb (a, b): (limb, peak_a, peak_b) int64 arrays."""
+    limb_parts, a_parts, b_parts = [], [], []
+    for index, (a, b) in enumerate(limbs):
+        peaks_a = np.arange(offsets[a], offsets[a + 1])
+        peaks_b = np.arange(offsets[b], offsets[b + 1])
+        if len(peaks_a) == 0 or len(peaks_b) == 0:
+            continue
+        grid_a, grid_b = np.meshgrid(peaks_a, peaks_b, indexing="ij")
+        a_parts.append(grid_a.ravel())
+        b_parts.append(grid_b.ravel())
+        limb_parts.append(np.full(grid_a.size, index))
+    if not limb_parts:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty, empty
+    return (np.concatenate(limb_parts).astype(np.int64), np.concatenate(a_parts).astype(np.int64),
+            np.concatenate(b_parts).astype(np.int64))
+
+
+def limb_candidates(peaks, offsets, pafs, limbs, paf_channels, *, stride, paf_threshold,
+                    paf_min_fraction):
+    """All peak pairs of every limb scored by the PAF line integral; kept when at least
+    `paf_min_fraction` of the samples exceed `paf_threshold` and the score is positive."""
+    limb, peak_a, peak_b = segments_for_limbs(offsets, limbs)
+    channels = np.asarray(paf_channels, dtype=np.int64).reshape(-1, 2)
+    scores, passed = score_segments(
+        np.ascontiguousarray(pafs, dtype=np.float32), peaks[peak_a, :2], peaks[peak_b, :2],
+        channels[limb, 0], channels[limb, 1], float(stride), float(paf_threshold),
+        float(paf_min_fraction))
+    keep = passed & (scores > 0)
+    return LimbCandidates(limb[keep], peak_a[keep], peak_b[keep], scores[keep])
+
+
+@njit(cache=True)
+def _assemble_greedy(order, cand_limb, cand_a, cand_b, cand_score, limb_a, limb_b, peak_score,
+                     num_keypoints):
+    """Algorithm 1 over the candidates in `order`: both ends free -> new person; one end in a
+    person whose slot for the other keypoint is free -> extend; both in one person -> add the
+    score; in two persons with no keypoint in common -> merge. Returns per person the peak of
+    each keypoint (-1 where missing), the total score (peaks + limbs), and whether it survived
+    (merged persons do not)."""
+    num_peaks = peak_score.shape[0]
+    person_of_peak = np.full(num_peaks, -1, dtype=np.int64)
+    members = np.full((num_peaks, num_keypoints), -1, dtype=np.int64)
+    total = np.zeros(num_peaks, dtype=np.float64)
+    alive = np.zeros(num_peaks, dtype=np.bool_)
+    count = 0
+    for c in order:
+        ka, kb = limb_a[cand_limb[c]], limb_b[cand_limb[c]]
+        i, j, score = cand_a[c], cand_b[c], cand_score[c]
+        pa, pb = person_of_peak[i], person_of_peak[j]
+        if pa < 0 and pb < 0:
+            members[count, ka], members[count, kb] = i, j
+            person_of_peak[i] = person_of_peak[j] = count
+            total[count] = peak_score[i] + peak_score[j] + score
+            alive[count] = True
+            count += 1
+        elif pb < 0:
+            if members[pa, kb] < 0:
+                members[pa, kb] = j
+                person_of_peak[j] = pa
+                total[pa] += peak_score[j] + score
+        elif pa < 0:
+            if members[pb, ka] < 0:
+                members[pb, ka] = i
+                person_of_peak[i] = pb
+                total[pb] += peak_score[i] + score
+        elif pa == pb:
+            total[pa] += score
+        else:
+            conflict = False
+            for k in range(num_keypoints):
+                if members[pa, k] >= 0 and members[pb, k] >= 0:
+                    conflict = True
+            if not conflict:
+                for k in range(num_keypoints):
+                    if members[pb, k] >= 0:
+                        members[pa, k] = members[pb, k]
+                        person_of_peak[members[pb, k]] = pa
+                total[pa] += total[pb] + score
+                alive[pb] = False
+    return members[:count], total[:count], alive[:count]
+
+
+def assemble_poses(peaks, candidates, limbs, num_keypoints, *, min_parts, min_person_score):
+    """People from scored limb candidates, strongest candidate first. A person is kept with at
+    least `min_parts` keypoints and a score of at least `min_person_score`, where the score is
+    OpenPose's (sum of keypoint confidences + sum of limb scores) / number of keypoints.
+
+    Returns keypoints (N, K, 3) float32 [x, y, confidence], zeros where missing, and scores (N,)
+    float32, strongest person first.
+    """
+    limbs = np.asarray(limbs, dtype=np.int64).reshape(-1, 2)
+    order = np.argsort(-candidates.score, kind="stable")
+    members, total, alive = _assemble_greedy(
+        order, candidates.limb, candidates.peak_a, candidates.peak_b,
+        candidates.score.astype(np.float64), limbs[:, 0], limbs[:, 1],
+        peaks[:, 2].astype(np.float64), num_keypoints)
+    parts = (members >= 0).sum(axis=1)
+    scores = total / np.maximum(parts, 1)
+    keep = alive & (parts >= min_parts) & (scores >= min_person_score)
+    members, scores = members[keep], scores[keep]
+    strongest_first = np.argsort(-scores, kind="stable")
+    members, scores = members[strongest_first], scores[strongest_first]
+    keypoints = np.zeros((len(members), num_keypoints, 3), dtype=np.float32)
+    found = members >= 0
+    keypoints[found] = peaks[members[found], :3]
+    return keypoints, scores.astype(np.float32)
+
+
+def decode_poses(heatmaps, pafs, skeleton, *, keypoint_threshold, stride, paf_threshold,
+                 paf_min_fraction, min_parts, min_person_score):
+    """One frame's poses from its heatmaps (K+1, h, w) and PAFs (2*limbs, h, w), no tracking."""
+    num_keypoints = len(skeleton["keypoints"])
+    peaks, offsets = peaks_by_keypoint(heatmaps, num_keypoints, keypoint_threshold)
+    candidates = limb_candidates(
+        peaks, offsets, pafs, skeleton["limbs"], skeleton["paf_channels"], stride=stride,
+        paf_threshold=paf_threshold, paf_min_fraction=paf_min_fraction)
+    return assemble_poses(peaks, candidates, skeleton["limbs"], num_keypoints,
+                          min_parts=min_parts, min_person_score=min_person_score)

@@ -1,0 +1,29 @@
+"""The one result type everywhere: what the tracker says about one frame."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Person:
+    id: int
+    score: float
+    keypoints: np.ndarray  # (K, 3): x, y, confidence in source-frame pixels; all 0 where missing
+
+    @property
+    def bbox(self):
+        """[x, y, w, h] around the detected keypoints, in source-frame pixels."""
+        found = self.keypoints[self.keypoints[:, 2] > 0]
+        if len(found) == 0:
+            return [0.0, 0.0, 0.0, 0.0]
+        x0, y0 = found[:, 0].min(), found[:, 1].min()
+        x1, y1 = found[:, 0].max(), found[:, 1].max()
+        return [float(x0), float(y0), float(x1 - x0), float(y1 - y0)]
+
+
+@dataclass
+class FrameResult:
+    index: int  # frame number in the video, counting from 0
+    time: float  # seconds from the start of the video
+    people: list = field(default_factory=list)  # list[Person]

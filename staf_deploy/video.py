@@ -1,0 +1,163 @@
+"""Reading frames from a video file, and telling when the shot changes."""
+
+import os
+import warnings
+
+import cv2
+import numpy as np
+
+# After this many undecodable frames in a row the stream is taken to be over.
+MAX_CONSECUTIVE_BAD_FRAMES = 25
+
+
+class VideoError(Exception):
+    """The video cannot be read; the message is one line meant for the user."""
+
+
+class CorruptFrameWarning(UserWarning):
+    """Some frames could not be decoded and were skipped."""
+
+
+class VideoSource:
+    """A video file's properties, and its frames (each call to frames() reads the file afresh)."""
+
+    def __init__(self, path, width, height, fps, frame_count):
+        self.path = path
+        self.width = width
+        self.height = height
+        self.fps = fps  # frames per second as the container says; 0.0 when unknown
+        self.frame_count = frame_count  # as the container says; 0 when unknown
+
+    def info(self):
+        """The properties as a plain dictionary, as the output writers take them."""
+        return {"path": self.path, "width": self.width, "height": self.height,
+                "fps": self.fps, "frame_count": self.frame_count}
+
+    def frames(self, start=0, max_frames=None):
+        """Yield (index, time_seconds, bgr_frame) for frames start, start+1, ...
+
+        Frames that fail to decode or come out the wrong size are skipped with a
+        CorruptFrameWarning; their indices are simply missing from what is yielded.
+        """
+        capture = _open_capture(self.path)
+        expected_shape = (self.height, self.width, 3)
+        index = 0
+        yielded = 0
+        bad = []  # indices of the current run of undecodable frames
+        try:
+            while max_frames is None or yielded < max_frames:
+                if index < start:
+                    # grab() decodes without converting, so the index stays exact where seeking may not.
+                    ok, frame = capture.grab(), None
+                else:
+                    ok, frame = capture.read()
+                    if ok and frame.shape != expected_shape:
+                        warnings.warn(
+                            f"{self.path}: frame {index} is {frame.shape[1]}x{frame.shape[0]}, "
+                            f"not {self.width}x{self.height}; skipped", CorruptFrameWarning)
+                        index += 1
+                        continue
+                if not ok:
+                    if self.frame_count and index >= self.frame_count:
+                        break  # the ordinary end
+                    bad.append(index)
+                    index += 1
+                    if len(bad) >= MAX_CONSECUTIVE_BAD_FRAMES:
+                        break
+                    continue
+                if bad:
+                    self._warn_skipped(bad, start)
+                    bad = []
+                if index >= start:
+                    time = index / self.fps if self.fps > 0 else capture.get(cv2.CAP_PROP_POS_MSEC) / 1000
+                    yield index, time, frame
+                    yielded += 1
+                index += 1
+            if bad and self.frame_count:
+                # Unknown length: a run of failures is just how the stream ends, nothing to report.
+                self._warn_stopped(bad, start)
+        finally:
+            capture.release()
+
+    def _warn_skipped(self, bad, start):
+        bad = [i for i in bad if i >= start]
+        if bad:
+            where = f"frame {bad[0]}" if len(bad) == 1 else f"frames {bad[0]}-{bad[-1]}"
+            warnings.warn(f"{self.path}: {where} could not be decoded; skipped", CorruptFrameWarning)
+
+    def _warn_stopped(self, bad, start):
+        if bad[-1] + 1 >= self.frame_count:
+            self._warn_skipped(bad, start)
+        else:
+            warnings.warn(
+                f"{self.path}: stopped at frame {bad[0]}: {len(bad)} frames in a row could not be "
+                f"decoded (the container says it has {self.frame_count})", CorruptFrameWarning)
+
+
+def open_video(path):
+    """Open a video file (or an image-sequence pattern such as dir/%06d.jpg) and check it decodes."""
+    path = os.fspath(path)
+    if "%" not in path:
+        if not os.path.exists(path):
+            raise VideoError(f"{path}: no such file")
+        if os.path.isdir(path):
+            raise VideoError(f"{path}: is a directory, not a video")
+    capture = _open_capture(path)
+    try:
+        frame_count = max(int(capture.get(cv2.CAP_PROP_FRAME_COUNT)), 0)
+        fps = capture.get(cv2.CAP_PROP_FPS)
+        fps = float(fps) if fps > 0 else 0.0  # also turns NaN into 0
+        ok, frame = capture.read()
+    finally:
+        capture.release()
+    if not ok:
+        if frame_count == 0:
+            raise VideoError(f"{path}: the video has no frames")
+        raise VideoError(f"{path}: the first frame cannot be decoded")
+    # The decoded frame, not the container's header, says the size (rotation metadata is applied).
+    height, width = frame.shape[:2]
+    return VideoSource(path, width, height, fps, frame_count)
+
+
+def _open_capture(path):
+    capture = cv2.VideoCapture(path)
+    if not capture.isOpened():
+        capture.release()
+        raise VideoError(f"{path}: not a video, or in a format that cannot be read")
+    return capture
+
+
+class ShotChangeDetector:
+    """Says when a frame starts a new shot, so the tracker can drop its state.
+
+    Compares an 8x4x4 HSV colour histogram of each frame, shrunk to 64x64, with the previous
+    frame's; a total-variation distance (0 = same colours, 1 = no colour in common) above
+    `threshold` is a cut. Ordinary frames of the sample clips stay below 0.08, cuts between
+    them are 0.36 and more.
+    """
+
+    def __init__(self, threshold=0.2):
+        self.threshold = threshold
+        self.distance = 0.0  # the last frame's distance to the one before, for diagnostics
+        self._previous = None
+
+    def update(self, frame_bgr):
+        """Feed the next frame; True when it differs enough from the previous one to be a cut."""
+        histogram = _colour_histogram(frame_bgr)
+        previous, self._previous = self._previous, histogram
+        if previous is None:
+            self.distance = 0.0
+            return False
+        self.distance = 0.5 * float(np.abs(histogram - previous).sum())
+        return self.distance > self.threshold
+
+    def reset(self):
+        self._previous = None
+        self.distance = 0.0
+
+
+def _colour_histogram(frame_bgr):
+    small = cv2.resize(frame_bgr, (64, 64), interpolation=cv2.INTER_LINEAR)
+    hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
+    histogram = cv2.calcHist([hsv], [0, 1, 2], None, [8, 4, 4], [0, 180, 0, 256, 0, 256]).ravel()
+    return histogram / histogram.sum()

@@ -1,0 +1,92 @@
+"""The PyTorch network against the original TF graph, and its ONNX export against PyTorch."""
+
+import json
+
+import cv2
+import numpy as np
+import onnxruntime as ort
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from conftest import REFERENCE, SHARED_DATA  # noqa: E402
+from staf_deploy.skeletons import SKELETONS, taf_links  # noqa: E402
+from staf_export.export import CARD_KEY, build_step, export_step, model_card  # noqa: E402
+
+CASES = ["astronaut_432x368", "basketball1_656x368", "vtest400_656x496", "messi5_320x200"]
+
+
+@pytest.fixture(scope="module")
+def model_one(paf_weights):
+    return build_step("I", "B", graph_path=paf_weights)
+
+
+@pytest.fixture(scope="module")
+def real_frames():
+    capture = cv2.VideoCapture(str(SHARED_DATA / "vtest.avi"))
+    frames = []
+    for _ in range(5):
+        ok, frame = capture.read()
+        assert ok
+        frames.append(cv2.resize(frame, (248, 184), interpolation=cv2.INTER_AREA))
+    return frames
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_imported_network_reproduces_the_original_graph(model_one, case):
+    reference = np.load(REFERENCE / "tfpose_mobilenet_thin_outputs.npz")
+    image = torch.from_numpy(reference[f"{case}_input"]).to(torch.uint8)
+    height, width = image.shape[1] // 8, image.shape[2] // 8
+    with torch.no_grad():
+        heatmaps, pafs, *_ = model_one(image, *model_one.zero_state(height, width))
+    ours = torch.cat([heatmaps, pafs], dim=1).permute(0, 2, 3, 1).numpy()
+    assert ours.shape == reference[f"{case}_output"].shape
+    assert np.abs(ours - reference[f"{case}_output"]).max() <= 1e-3
+
+
+def test_topology_b_warm_start_copies_each_limbs_paf(model_one):
+    image = torch.zeros(1, 64, 64, 3, dtype=torch.uint8)
+    image[:, 20:40, 10:50] = 200
+    with torch.no_grad():
+        _, pafs, tafs, *_ = model_one(image, *model_one.zero_state(8, 8))
+    skeleton = model_one.skeleton
+    for index, (a, b) in enumerate(model_one.links):
+        limb = skeleton["limbs"].index([a, b]) if [a, b] in skeleton["limbs"] else \
+            skeleton["limbs"].index([b, a])
+        sign = 1 if [a, b] in skeleton["limbs"] else -1
+        cx, cy = skeleton["paf_channels"][limb]
+        assert torch.allclose(tafs[0, 2 * index], sign * pafs[0, cx])
+        assert torch.allclose(tafs[0, 2 * index + 1], sign * pafs[0, cy])
+
+
+@pytest.mark.parametrize("model_type", ["I", "II", "III"])
+@pytest.mark.parametrize("topology", ["A", "B", "C"])
+def test_exported_step_matches_pytorch_over_a_real_sequence(tmp_path, paf_weights, real_frames,
+                                                             model_type, topology):
+    step = build_step(model_type, topology, graph_path=paf_weights)
+    path = export_step(step, tmp_path / "step.onnx", model_card(step))
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    card = json.loads(session.get_modelmeta().custom_metadata_map[CARD_KEY])
+
+    inputs = [i.name for i in session.get_inputs()]
+    outputs = [o.name for o in session.get_outputs()]
+    state_inputs = [s["input"] for s in card["state"]]
+    assert inputs == ["image"] + state_inputs
+    assert outputs == ["heatmaps", "pafs", "tafs"] + [s["output"] for s in card["state"]]
+    assert card["taf_links"] == taf_links(SKELETONS["COCO-18"], topology)
+    assert card["model_type"] == model_type and card["topology"] == topology
+
+    grid = (real_frames[0].shape[0] // 8, real_frames[0].shape[1] // 8)
+    torch_state = step.zero_state(*grid)
+    onnx_state = [s.numpy() for s in torch_state]
+    for frame in real_frames:
+        ours = session.run(None, {"image": frame[None], **dict(zip(state_inputs, onnx_state))})
+        with torch.no_grad():
+            theirs = step(torch.from_numpy(frame[None]), *torch_state)
+        for name, a, b in zip(outputs, ours, theirs):
+            assert a.shape == tuple(b.shape), name
+            assert np.abs(a - b.numpy()).max() <= 1e-4, name
+        assert ours[0].shape[1] == len(SKELETONS["COCO-18"]["keypoints"]) + 1
+        assert ours[2].shape[1] == 2 * len(card["taf_links"])
+        onnx_state, torch_state = ours[3:], list(theirs[3:])
+    assert onnx_state[-1][0] == 1.0  # the step marks the state as started

@@ -1,0 +1,84 @@
+"""Pose assembly (Algorithm 1) on exact fields and on hand-made candidates."""
+
+import numpy as np
+
+from oracle_sequences import GRID_HW, SKELETON, Walker, oracle_fields, sequence_poses
+from staf_deploy.poses import LimbCandidates, assemble_poses, decode_poses
+from staf_deploy.skeletons import taf_links
+from staf_deploy.tracks import TrackerOptions
+
+OPTIONS = TrackerOptions()
+DECODER = dict(keypoint_threshold=OPTIONS.keypoint_threshold, stride=OPTIONS.stride,
+               paf_threshold=OPTIONS.paf_threshold, paf_min_fraction=OPTIONS.paf_min_fraction,
+               min_parts=OPTIONS.min_parts, min_person_score=OPTIONS.min_person_score)
+
+
+def test_decodes_every_person_of_exact_fields():
+    walkers = [Walker(x=10, feet_y=42, height=18), Walker(x=32, feet_y=40, height=15),
+               Walker(x=50, feet_y=25, height=11), Walker(x=70, feet_y=44, height=20)]
+    poses = sequence_poses(walkers, 4)[3]
+    assert (poses[:, :, 2] > 0).all()
+    heatmaps, pafs, _ = oracle_fields(poses, np.zeros_like(poses), taf_links(SKELETON, "B"))
+    keypoints, scores = decode_poses(heatmaps, pafs, SKELETON, **DECODER)
+    assert keypoints.shape == (4, 18, 3) and scores.shape == (4,)
+    # Confidence is the peak cell's value: at most half a cell off per axis, so >= exp(-0.25).
+    assert (keypoints[:, :, 2] >= np.exp(-0.25) - 1e-6).all()
+    # Each decoded person is one walker, all 18 keypoints within 1.5 input pixels.
+    errors = np.linalg.norm(keypoints[:, None, :, :2] - poses[None, :, :, :2], axis=-1).max(axis=-1)
+    assert sorted(errors.argmin(axis=1)) == [0, 1, 2, 3]
+    assert errors.min(axis=1).max() < 1.5 / 8
+    # Every limb's samples all lie on its own field, so each limb scores 1 and a person scores
+    # (sum of confidences + 19) / 18.
+    np.testing.assert_allclose(scores, (keypoints[:, :, 2].sum(axis=1) + 19) / 18, atol=1e-5)
+
+
+def test_empty_fields_give_no_people():
+    num_keypoints = len(SKELETON["keypoints"])
+    keypoints, scores = decode_poses(np.zeros((num_keypoints + 1, *GRID_HW), np.float32),
+                                     np.zeros((38, *GRID_HW), np.float32), SKELETON, **DECODER)
+    assert keypoints.shape == (0, num_keypoints, 3) and scores.shape == (0,)
+
+
+def candidates(rows):
+    rows = np.array(rows, dtype=np.float64).reshape(-1, 4)
+    return LimbCandidates(rows[:, 0].astype(np.int64), rows[:, 1].astype(np.int64),
+                          rows[:, 2].astype(np.int64), rows[:, 3].astype(np.float32))
+
+
+# A chain skeleton 0-1-2-3 and peaks [x, y, confidence, keypoint].
+CHAIN = [[0, 1], [1, 2], [2, 3]]
+PEAKS = np.array([[0, 0, 1, 0], [1, 0, 1, 1], [2, 0, 1, 2], [3, 0, 1, 3],
+                  [0, 5, 1, 0], [1, 5, 1, 1], [2, 5, 1, 2], [3, 5, 1, 3]], np.float32)
+
+
+def test_two_halves_merge_into_one_person():
+    # Limbs 0-1 and 2-3 make two partial persons; the limb 1-2 joins them, no keypoint clashes.
+    found = candidates([[0, 0, 1, 0.9], [2, 2, 3, 0.8], [1, 1, 2, 0.7]])
+    keypoints, scores = assemble_poses(PEAKS, found, CHAIN, 4, min_parts=3, min_person_score=0.4)
+    assert len(keypoints) == 1
+    np.testing.assert_array_equal(keypoints[0, :, 0], [0, 1, 2, 3])
+    assert scores[0] == np.float32((4 + 0.9 + 0.8 + 0.7) / 4)
+
+
+def test_stronger_candidates_win_and_each_slot_takes_one_peak():
+    # Two people; a cross candidate 1(top) -> 2(bottom) is weaker than the true ones, so it finds
+    # both slots taken and is ignored. A person of two keypoints is dropped (min_parts 3).
+    found = candidates([[0, 0, 1, 0.9], [1, 1, 2, 0.9], [2, 2, 3, 0.9], [1, 1, 6, 0.5],
+                        [0, 4, 5, 0.95], [1, 5, 6, 0.85], [2, 6, 7, 0.8]])
+    keypoints, _ = assemble_poses(PEAKS, found, CHAIN, 4, min_parts=3, min_person_score=0.4)
+    assert len(keypoints) == 2
+    np.testing.assert_array_equal(np.sort(keypoints[:, 0, 1]), [0, 5])
+    for person in keypoints:
+        assert (person[:, 1] == person[0, 1]).all()
+    keypoints, _ = assemble_poses(PEAKS, candidates([[0, 0, 1, 0.9]]), CHAIN, 4,
+                                  min_parts=3, min_person_score=0.4)
+    assert len(keypoints) == 0
+
+
+def test_persons_with_a_keypoint_in_common_do_not_merge():
+    # Person A holds peaks 0,1,2 (keypoints 0,1,2); person B holds 6 (keypoint 2) and 7; a
+    # candidate 1 -> 6 would join them but both have a keypoint 2, so they stay apart.
+    found = candidates([[0, 0, 1, 0.9], [1, 1, 2, 0.9], [2, 6, 7, 0.9], [1, 1, 6, 0.8]])
+    keypoints, _ = assemble_poses(PEAKS, found, CHAIN, 4, min_parts=2, min_person_score=0.4)
+    assert len(keypoints) == 2
+    np.testing.assert_array_equal((keypoints[:, :, 2] > 0).sum(axis=1), [3, 2])

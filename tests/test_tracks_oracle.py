@@ -1,0 +1,190 @@
+"""Decoder + tracker on exact fields rendered from known poses: every keypoint, every identity.
+
+On exact fields the expected output is fully determined: each connected part (over the limbs
+between visible keypoints) of a person with at least min_parts keypoints is one decoded person,
+its keypoints within 1.5 input pixels (1.5 / 8 grid cells); each person keeps the id it was given
+on first sight, no id goes to two people, and a person with more than min_keypoints_new
+connected keypoints is tracked.
+"""
+
+import functools
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pytest
+
+import oracle_sequences as oracle
+from staf_deploy.skeletons import taf_links
+from staf_deploy.tracks import PoseTracker, TrackerOptions
+
+TOLERANCE = 1.5 / 8
+
+
+@functools.lru_cache(maxsize=None)
+def scenario_fields(name, topology):
+    walkers, num_frames = getattr(oracle, name)()
+    poses = oracle.sequence_poses(walkers, num_frames)
+    links = taf_links(oracle.SKELETON, topology)
+    return poses, links, list(oracle.sequence_fields(poses, links))
+
+
+def track(name, topology, options=TrackerOptions()):
+    poses, links, fields = scenario_fields(name, topology)
+    tracker = PoseTracker(oracle.SKELETON, links, options)
+    return poses, [tracker.step(*frame) for frame in fields]
+
+
+def connected_parts(visible, limbs):
+    """Connected sets of visible keypoints over the limbs joining two visible keypoints."""
+    parent = list(range(len(visible)))
+
+    def root(k):
+        while parent[k] != k:
+            k = parent[k]
+        return k
+
+    for a, b in limbs:
+        if visible[a] and visible[b]:
+            parent[root(a)] = root(b)
+    parts = {}
+    for k in np.flatnonzero(visible):
+        parts.setdefault(root(k), set()).add(int(k))
+    return sorted(parts.values(), key=len, reverse=True)
+
+
+@dataclass
+class Report:
+    max_error: float = 0.0
+    missed: list = field(default_factory=list)           # (frame, person, keypoints)
+    false_positives: list = field(default_factory=list)  # (frame, output index)
+    id_switches: list = field(default_factory=list)      # (frame, person, first id, id now)
+    shared_ids: list = field(default_factory=list)       # (frame, id, people)
+    untracked: list = field(default_factory=list)        # (frame, person)
+    tracked_frames: int = 0
+    first_ids: dict = field(default_factory=dict)
+
+
+def evaluate(poses, outputs, options=TrackerOptions()):
+    limbs = oracle.SKELETON["limbs"]
+    report = Report()
+    owner_of_id = {}
+    for t, (truth, out) in enumerate(zip(poses, outputs)):
+        present = out.keypoints[:, :, 2] > 0
+        matched = set()
+        for person, pose in enumerate(truth):
+            for rank, part in enumerate(connected_parts(pose[:, 2] > 0, limbs)):
+                if len(part) < options.min_parts:
+                    continue
+                keypoints = sorted(part)
+                candidates = [o for o in range(len(out.ids))
+                              if set(np.flatnonzero(present[o])) == part]
+                errors = [np.linalg.norm(out.keypoints[o, keypoints, :2] - pose[keypoints, :2],
+                                         axis=1).max() for o in candidates]
+                if not errors or min(errors) >= TOLERANCE:
+                    report.missed.append((t, person, keypoints))
+                    continue
+                o = candidates[int(np.argmin(errors))]
+                matched.add(o)
+                report.max_error = max(report.max_error, min(errors))
+                track_id = int(out.ids[o])
+                if track_id < 0:
+                    if rank == 0 and len(part) > options.min_keypoints_new:
+                        report.untracked.append((t, person))
+                    continue
+                report.tracked_frames += 1
+                first = report.first_ids.setdefault(person, track_id)
+                if first != track_id:
+                    report.id_switches.append((t, person, first, track_id))
+                if owner_of_id.setdefault(track_id, person) != person:
+                    report.shared_ids.append((t, track_id, (owner_of_id[track_id], person)))
+        report.false_positives += [(t, o) for o in range(len(out.ids)) if o not in matched]
+        ids = out.ids[out.ids >= 0]
+        if len(set(ids.tolist())) != len(ids):
+            report.shared_ids.append((t, ids.tolist(), "in one frame"))
+    return report
+
+
+def assert_perfect(report, num_people):
+    assert report.missed == []
+    assert report.false_positives == []
+    assert report.max_error < TOLERANCE
+    assert report.id_switches == []
+    assert report.shared_ids == []
+    assert report.untracked == []
+    assert sorted(report.first_ids) == list(range(num_people))
+
+
+SCENARIOS = ["crossing", "enter_leave_still", "still_person_occluded", "parallel_walkers", "crowd"]
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_topology_b_recovers_every_keypoint_and_identity(name):
+    poses, outputs = track(name, "B")
+    report = evaluate(poses, outputs)
+    assert_perfect(report, poses.shape[1])
+    assert report.tracked_frames > 0.8 * len(poses) * poses.shape[1] * 0.5
+
+
+def test_the_scenarios_hold_what_they_claim():
+    crossing, _, _ = scenario_fields("crossing", "B")
+    hidden = (crossing[:, 1, :, 2] == 0).all(axis=1)
+    assert 2 <= hidden.sum() <= 5 and not hidden[0] and not hidden[-1]
+    entering, _, _ = scenario_fields("enter_leave_still", "B")
+    counts = entering[:, :, :, 2].sum(axis=2)
+    assert counts[0, 0] == 0 and counts[-1, 0] == 18 and counts[0, 1] == 18 and counts[-1, 1] == 0
+    np.testing.assert_array_equal(entering[0, 2, :, :2], entering[-1, 2, :, :2])  # standing still
+    crowd, _, _ = scenario_fields("crowd", "B")
+    assert crowd.shape[1] == 6 and (crowd[:, :, :, 2].sum(axis=2) == 0).any()
+
+
+def test_taf_votes_alone_carry_identity_with_topology_a_and_b():
+    # No occlusion memory, no distance fallback: OpenPose's STAF tracker, on moving people.
+    baseline = TrackerOptions(max_missing=0, reidentify_by_distance=False)
+    for topology in ("A", "B"):
+        poses, outputs = track("parallel_walkers", topology, baseline)
+        assert_perfect(evaluate(poses, outputs, baseline), poses.shape[1])
+
+
+def test_topology_a_cannot_follow_a_still_person_by_taf_alone():
+    # A keypoint that does not move has no k -> k TAF; the distance fallback covers it.
+    taf_only = TrackerOptions(reidentify_by_distance=False)
+    poses, outputs = track("enter_leave_still", "A", taf_only)
+    assert evaluate(poses, outputs, taf_only).id_switches != []
+    poses, outputs = track("enter_leave_still", "A")
+    assert_perfect(evaluate(poses, outputs), poses.shape[1])
+
+
+@pytest.mark.parametrize("name", ["crossing", "still_person_occluded"])
+def test_occlusion_memory_keeps_the_id_of_a_hidden_person(name):
+    poses, outputs = track(name, "B", TrackerOptions(max_missing=0))
+    report = evaluate(poses, outputs)
+    assert report.id_switches != []  # deleted at once, back with a new id
+    poses, outputs = track(name, "B", TrackerOptions(max_missing=10))
+    assert_perfect(evaluate(poses, outputs), poses.shape[1])
+
+
+def test_transitivity_keeps_exact_fields_exact():
+    options = TrackerOptions(transitivity_alpha=0.5)
+    poses, outputs = track("crowd", "B", options)
+    assert_perfect(evaluate(poses, outputs, options), poses.shape[1])
+
+
+def test_reset_forgets_tracklets_and_keeps_ids_counting():
+    poses, links, fields = scenario_fields("parallel_walkers", "B")
+    tracker = PoseTracker(oracle.SKELETON, links)
+    before = [tracker.step(*frame) for frame in fields[:5]]
+    tracker.reset()
+    heatmaps, pafs, _ = fields[5]
+    after = tracker.step(heatmaps, pafs, np.zeros_like(fields[5][2]))
+    seen = sorted(set(np.concatenate([out.ids for out in before]).tolist()) - {-1})
+    assert seen == [0, 1, 2] and len(after.ids) == 3
+    assert sorted(after.ids.tolist()) == [3, 4, 5]
+
+
+def test_output_types():
+    poses, links, fields = scenario_fields("parallel_walkers", "B")
+    out = PoseTracker(oracle.SKELETON, links).step(*fields[0])
+    assert out.ids.dtype == np.int64 and out.keypoints.dtype == np.float32
+    assert out.scores.dtype == np.float32
+    assert out.keypoints.shape == (len(out.ids), 18, 3) and out.scores.shape == (len(out.ids),)
+    assert (out.keypoints[out.keypoints[:, :, 2] == 0] == 0).all()

@@ -59,11 +59,11 @@ def main():
     args = parser.parse_args()
     rows = [measure(n, args.frames, args.warmup, args.topology) for n in PEOPLE]
     print(f"grid {oracle.GRID_HW[0]} x {oracle.GRID_HW[1]}, topology {args.topology}, "
-          f"{args.frames} timed frames after {args.warmup} warm-up, {platform.processor() or platform.machine()}")
+          f"{args.frames} timed frames after {args.warmup} warm-up, {platform.machine()}")
     print(f"{'people':>6} {'decoded':>8} {'tracked':>8} {'median ms':>10} {'p90 ms':>8}")
     for row in rows:
-        print(f"{row['people']:>6} {row['decoded_people_mean']:>8.1f} {row['tracked_people_mean']:>8.1f} "
-              f"{row['ms_median']:>10.2f} {row['ms_p90']:>8.2f}")
+        print(f"{row['people']:>6} {row['decoded_people_mean']:>8.1f} "
+              f"{row['tracked_people_mean']:>8.1f} {row['ms_median']:>10.2f} {row['ms_p90']:>8.2f}")
     if args.out:
         args.out.write_text(json.dumps({"grid_hw": list(oracle.GRID_HW), "topology": args.topology,
                                         "frames": args.frames, "warmup": args.warmup,

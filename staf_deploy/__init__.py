@@ -1,0 +1,9 @@
+"""STAF runtime: online multi-person 2D pose tracking with Spatio-Temporal Affinity Fields."""
+
+
+def __getattr__(name):
+    # Lazy, so that `import staf_deploy.skeletons` stays free of onnxruntime and numba.
+    if name == "Tracker":
+        from .pipeline import Tracker
+        return Tracker
+    raise AttributeError(name)

@@ -40,8 +40,10 @@ def render_segment_field(starts, ends, grid_hw, width):
         if length < 1e-6:
             continue
         # Only the cells of the segment's box grown by the width can be within reach.
-        col0, col1 = max(0, int(np.ceil(min(x0, x1) - width))), min(grid_width - 1, int(np.floor(max(x0, x1) + width)))
-        row0, row1 = max(0, int(np.ceil(min(y0, y1) - width))), min(height - 1, int(np.floor(max(y0, y1) + width)))
+        col0 = max(0, int(np.ceil(min(x0, x1) - width)))
+        col1 = min(grid_width - 1, int(np.floor(max(x0, x1) + width)))
+        row0 = max(0, int(np.ceil(min(y0, y1) - width)))
+        row1 = min(height - 1, int(np.floor(max(y0, y1) + width)))
         if col0 > col1 or row0 > row1:
             continue
         rows, cols = np.mgrid[row0:row1 + 1, col0:col1 + 1]

@@ -22,37 +22,39 @@ class LimbCandidates(NamedTuple):
 
 def peaks_by_keypoint(heatmaps, num_keypoints, keypoint_threshold):
     """Peaks of the K keypoint channels (the background channel is ignored): (P, 4) float32 rows
-    [x, y, confidence, keypoint], and (K+1,) offsets: keypoint k's peaks are rows offsets[k]:offsets[k+1]."""
+    [x, y, confidence, keypoint], and (K+1,) offsets: keypoint k's peaks are the rows
+    offsets[k]:offsets[k+1]."""
     peaks = find_peaks(np.ascontiguousarray(heatmaps[:num_keypoints], dtype=np.float32),
                        np.float32(keypoint_threshold))
-    offsets = np.searchsorted(peaks[:, 3], np.arange(num_keypoints + 1), side="left")
+    offsets = np.searchsorted(peaks[:, 3], np.arange(num_keypoints + 1), side="left").astype(np.int64)
     return peaks, offsets
 
 
-def segments_for_limbs(offsets, limbs):
+@njit(cache=True)
+def segments_for_limbs(offsets, limb_a, limb_b):
     """Every (peak of a, peak of b) pair of every limb (a, b): (limb, peak_a, peak_b) int64 arrays."""
-    limb_parts, a_parts, b_parts = [], [], []
-    for index, (a, b) in enumerate(limbs):
-        peaks_a = np.arange(offsets[a], offsets[a + 1])
-        peaks_b = np.arange(offsets[b], offsets[b + 1])
-        if len(peaks_a) == 0 or len(peaks_b) == 0:
-            continue
-        grid_a, grid_b = np.meshgrid(peaks_a, peaks_b, indexing="ij")
-        a_parts.append(grid_a.ravel())
-        b_parts.append(grid_b.ravel())
-        limb_parts.append(np.full(grid_a.size, index))
-    if not limb_parts:
-        empty = np.zeros(0, dtype=np.int64)
-        return empty, empty, empty
-    return (np.concatenate(limb_parts).astype(np.int64), np.concatenate(a_parts).astype(np.int64),
-            np.concatenate(b_parts).astype(np.int64))
+    total = 0
+    for l in range(limb_a.shape[0]):
+        a, b = limb_a[l], limb_b[l]
+        total += (offsets[a + 1] - offsets[a]) * (offsets[b + 1] - offsets[b])
+    limb = np.empty(total, dtype=np.int64)
+    peak_a = np.empty(total, dtype=np.int64)
+    peak_b = np.empty(total, dtype=np.int64)
+    n = 0
+    for l in range(limb_a.shape[0]):
+        for i in range(offsets[limb_a[l]], offsets[limb_a[l] + 1]):
+            for j in range(offsets[limb_b[l]], offsets[limb_b[l] + 1]):
+                limb[n], peak_a[n], peak_b[n] = l, i, j
+                n += 1
+    return limb, peak_a, peak_b
 
 
 def limb_candidates(peaks, offsets, pafs, limbs, paf_channels, *, stride, paf_threshold,
                     paf_min_fraction):
     """All peak pairs of every limb scored by the PAF line integral; kept when at least
     `paf_min_fraction` of the samples exceed `paf_threshold` and the score is positive."""
-    limb, peak_a, peak_b = segments_for_limbs(offsets, limbs)
+    limbs = np.asarray(limbs, dtype=np.int64).reshape(-1, 2)
+    limb, peak_a, peak_b = segments_for_limbs(offsets, limbs[:, 0], limbs[:, 1])
     channels = np.asarray(paf_channels, dtype=np.int64).reshape(-1, 2)
     scores, passed = score_segments(
         np.ascontiguousarray(pafs, dtype=np.float32), peaks[peak_a, :2], peaks[peak_b, :2],

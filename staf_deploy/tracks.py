@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from staf_deploy.kernels import score_segments
-from staf_deploy.poses import LimbCandidates, assemble_poses, limb_candidates, peaks_by_keypoint
+from staf_deploy.poses import assemble_poses, limb_candidates, peaks_by_keypoint
 
 
 @dataclass(frozen=True)
@@ -33,6 +33,9 @@ class TrackerOptions:
     # (OpenPose's STAF: 0.05 and 95 %).
     taf_threshold: float = 0.05
     taf_min_fraction: float = 0.95
+    # TAF links are only scored between a tracklet and a person whose keypoint boxes come within
+    # this many grid cells of each other (a TAF link spans at most a limb plus a frame's motion).
+    taf_search_margin: float = 6.0
     # A person takes a tracklet's id with at least min_votes keypoint votes; an unmatched person
     # with more than min_keypoints_new keypoints starts a tracklet (OpenPose's STAF: 5 and 5).
     min_votes: int = 5
@@ -55,6 +58,16 @@ class TrackerOptions:
     # never ambiguous, and on network fields its value has yet to be measured.
     transitivity_alpha: float = 1.0
     transitivity_radius: float = 2.0
+
+
+def _boxes(poses):
+    """(N, 4) [x0, y0, x1, y1] around each pose's present keypoints; empty poses get an empty box."""
+    present = poses[:, :, 2] > 0
+    x, y = poses[:, :, 0], poses[:, :, 1]
+    return np.stack([np.where(present, x, np.inf).min(axis=1, initial=np.inf),
+                     np.where(present, y, np.inf).min(axis=1, initial=np.inf),
+                     np.where(present, x, -np.inf).max(axis=1, initial=-np.inf),
+                     np.where(present, y, -np.inf).max(axis=1, initial=-np.inf)], axis=1)
 
 
 @dataclass
@@ -123,7 +136,8 @@ class PoseTracker:
         # The tracklet whose same keypoint at t-1 is nearest each peak, within the radius.
         peak_keypoint = peaks[:, 3].astype(np.int64)
         previous_at_peak = previous[:, peak_keypoint]  # (M, P, 3)
-        distance = np.hypot(previous_at_peak[..., 0] - peaks[:, 0], previous_at_peak[..., 1] - peaks[:, 1])
+        distance = np.hypot(previous_at_peak[..., 0] - peaks[:, 0],
+                            previous_at_peak[..., 1] - peaks[:, 1])
         distance[previous_at_peak[..., 2] <= 0] = np.inf
         nearest = distance.argmin(axis=0)
         owned = distance[nearest, np.arange(len(peaks))] <= options.transitivity_radius
@@ -153,12 +167,22 @@ class PoseTracker:
         link is missing or fails the fraction test."""
         options = self.options
         previous = self.track_poses
-        present_before = previous[:, self.link_from, 2] > 0  # (M, L)
-        present_now = keypoints[:, self.link_to, 2] > 0       # (N, L)
-        track, person, link = np.nonzero(present_before[:, None, :] & present_now[None, :, :])
         scores = np.full((len(previous), len(keypoints), len(self.link_from)), -1.0, np.float32)
-        if len(track) == 0:
+        # Only pairs whose boxes come within the search margin can be linked: keeps the cost
+        # linear in the number of people instead of quadratic.
+        before, now = _boxes(previous), _boxes(keypoints)
+        margin = options.taf_search_margin
+        near_track, near_person = np.nonzero(
+            (before[:, None, 0] - margin <= now[None, :, 2])
+            & (now[None, :, 0] <= before[:, None, 2] + margin)
+            & (before[:, None, 1] - margin <= now[None, :, 3])
+            & (now[None, :, 1] <= before[:, None, 3] + margin))
+        both_present = (previous[near_track][:, self.link_from, 2] > 0) & (
+            keypoints[near_person][:, self.link_to, 2] > 0)
+        pair, link = np.nonzero(both_present)
+        if len(pair) == 0:
             return scores
+        track, person = near_track[pair], near_person[pair]
         values, passed = score_segments(
             tafs, previous[track, self.link_from[link], :2], keypoints[person, self.link_to[link], :2],
             self.link_channels[link, 0], self.link_channels[link, 1],

@@ -154,7 +154,8 @@ def spread_out(num_people, grid_hw=GRID_HW, height=7.0):
     walkers = []
     for n in range(num_people):
         row, column = divmod(n, columns)
-        walkers.append(Walker(x=2 + slot_w * (column + 0.5), feet_y=2 + slot_h * row + 0.5 * (slot_h + height),
-                              height=height, vx=rng.uniform(-0.01, 0.01), vy=rng.uniform(-0.01, 0.01),
+        walkers.append(Walker(x=2 + slot_w * (column + 0.5),
+                              feet_y=2 + slot_h * row + 0.5 * (slot_h + height), height=height,
+                              vx=rng.uniform(-0.01, 0.01), vy=rng.uniform(-0.01, 0.01),
                               gait=rng.uniform(0.1, 0.4)))
     return walkers

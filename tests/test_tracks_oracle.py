@@ -8,12 +8,13 @@ connected keypoints is tracked.
 """
 
 import functools
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
 
 import oracle_sequences as oracle
+from staf_deploy.field_rendering import render_segment_field
 from staf_deploy.skeletons import taf_links
 from staf_deploy.tracks import PoseTracker, TrackerOptions
 
@@ -188,3 +189,33 @@ def test_output_types():
     assert out.scores.dtype == np.float32
     assert out.keypoints.shape == (len(out.ids), 18, 3) and out.scores.shape == (len(out.ids),)
     assert (out.keypoints[out.keypoints[:, :, 2] == 0] == 0).all()
+
+
+def test_transitivity_resolves_an_ambiguous_paf():
+    # Two people side by side. In the last frame the right forearm PAF also draws a stronger
+    # false limb from A's elbow to B's wrist: PAF alone gives A the wrong wrist; reweighed with
+    # the TAF from A's elbow a frame earlier, the true forearm wins.
+    walkers = [oracle.Walker(x=28, feet_y=40, height=16, vx=1.0),
+               oracle.Walker(x=46, feet_y=40, height=16, vx=1.0)]
+    poses = oracle.sequence_poses(walkers, 3)
+    links = taf_links(oracle.SKELETON, "B")
+    fields = list(oracle.sequence_fields(poses, links))
+    heatmaps, pafs, tafs = fields[-1]
+    elbow, wrist = 3, 4
+    channels = oracle.SKELETON["paf_channels"][oracle.SKELETON["limbs"].index([elbow, wrist])]
+    false_limb = render_segment_field(poses[-1, :1, elbow, :2], poses[-1, 1:, wrist, :2],
+                                      oracle.GRID_HW, oracle.LIMB_WIDTH)
+    ambiguous = pafs.copy()
+    ambiguous[channels] = np.where(pafs[channels] != 0, 0.9 * pafs[channels], false_limb)
+
+    def wrist_of_a(options):
+        tracker = PoseTracker(oracle.SKELETON, links, options)
+        for frame in fields[:-1]:
+            tracker.step(*frame)
+        out = tracker.step(heatmaps, ambiguous, tafs)
+        person_a = np.argmin(np.abs(out.keypoints[:, 1, 0] - poses[-1, 0, 1, 0]))  # by the neck
+        return out.keypoints[person_a, wrist, :2]
+
+    a_wrist, b_wrist = poses[-1, 0, wrist, :2], poses[-1, 1, wrist, :2]
+    assert np.linalg.norm(wrist_of_a(TrackerOptions()) - b_wrist) < TOLERANCE
+    assert np.linalg.norm(wrist_of_a(TrackerOptions(transitivity_alpha=0.5)) - a_wrist) < TOLERANCE

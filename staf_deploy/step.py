@@ -1,0 +1,179 @@
+"""The network step: onnxruntime over any STAF step graph, its recurrent state kept between frames.
+
+The graph's contract (written by `staf-export`, described by the model card in its metadata):
+input `image` uint8 [1, H, W, 3] BGR with H, W multiples of the stride; outputs `heatmaps`,
+`pafs`, `tafs` at H/stride x W/stride; every `state_X` input has a `next_state_X` output of the
+same shape that is fed back on the next frame. All-zero state starts a video (or a new shot).
+"""
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+CARD_KEY = "staf_card"
+CARD_FORMAT = "staf-step/1"
+FIELD_NAMES = ("heatmaps", "pafs", "tafs")
+PROVIDERS = {"cpu": ["CPUExecutionProvider"],
+             "cuda": ["CUDAExecutionProvider", "CPUExecutionProvider"]}
+
+
+class ModelError(Exception):
+    """The model file cannot be used as a STAF step graph (one line, meant for users)."""
+
+
+@dataclass
+class Fields:
+    """One frame's network output at grid resolution, and how grid maps to source pixels."""
+    heatmaps: np.ndarray  # (K+1, h, w)
+    pafs: np.ndarray  # (2 * limbs, h, w)
+    tafs: np.ndarray  # (2 * links, h, w)
+    grid_to_source: float  # source pixels per grid cell
+
+    def to_source(self, keypoints):
+        """Grid [x, y, c] -> source-frame pixels; a cell's centre is its stride block's centre."""
+        out = keypoints.copy()
+        found = out[..., 2] > 0
+        out[..., :2] = (out[..., :2] + 0.5) * self.grid_to_source - 0.5
+        out[~found] = 0
+        return out
+
+
+def read_card(path):
+    """The model card of a STAF step graph, checked against the graph's inputs and outputs."""
+    import onnxruntime as ort
+
+    path = Path(path)
+    if not path.is_file():
+        raise ModelError(f"{path}: no such model file")
+    try:
+        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    except Exception as error:  # onnxruntime raises several unrelated types for bad files
+        raise ModelError(f"{path}: not an ONNX model ({str(error).splitlines()[0][:120]})")
+    return session, validate_card(path, session)
+
+
+def validate_card(path, session):
+    metadata = session.get_modelmeta().custom_metadata_map
+    if CARD_KEY not in metadata:
+        raise ModelError(f"{path}: not a STAF step graph (no '{CARD_KEY}' model card in its "
+                         "metadata; make one with staf-export)")
+    card = json.loads(metadata[CARD_KEY])
+    if card.get("format") != CARD_FORMAT:
+        raise ModelError(f"{path}: model card format {card.get('format')!r}, expected "
+                         f"{CARD_FORMAT!r}")
+    inputs = {i.name: i for i in session.get_inputs()}
+    outputs = {o.name: o for o in session.get_outputs()}
+    missing = [n for n in ("image",) if n not in inputs] + \
+              [n for n in FIELD_NAMES if n not in outputs]
+    for state in card["state"]:
+        if state["input"] not in inputs or state["output"] not in outputs:
+            missing.append(f"{state['input']}->{state['output']}")
+    if missing:
+        raise ModelError(f"{path}: not a STAF step graph (missing {', '.join(missing)})")
+    return card
+
+
+def choose_providers(provider):
+    import onnxruntime as ort
+
+    available = ort.get_available_providers()
+    if provider == "auto":
+        provider = "cuda" if "CUDAExecutionProvider" in available else "cpu"
+    if provider not in PROVIDERS:
+        raise ModelError(f"unknown provider {provider!r}; expected auto, cpu or cuda")
+    if PROVIDERS[provider][0] not in available:
+        raise ModelError(f"provider {provider!r} is not available in this onnxruntime "
+                         f"(available: {', '.join(available)}); install onnxruntime-gpu for cuda")
+    return PROVIDERS[provider]
+
+
+def network_input_size(frame_height, frame_width, height, stride):
+    """Resize to `height` keeping the aspect ratio, then pad right and bottom to the stride."""
+    scale = height / frame_height
+    width = max(1, round(frame_width * scale))
+    padded = (-(-height // stride) * stride, -(-width // stride) * stride)
+    return scale, (height, width), padded
+
+
+class NetworkStep:
+    """Runs one STAF step graph frame by frame at one or several input heights.
+
+    Several heights are the paper's multi-scale inference: each scale keeps its own recurrent
+    state, and its fields are resized to the first scale's grid and averaged.
+    """
+
+    def __init__(self, model_path, provider="auto", height=None, multi_scale=False, threads=0):
+        import onnxruntime as ort
+
+        _, self.card = read_card(model_path)
+        self.providers = choose_providers(provider)
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = threads
+        self.session = ort.InferenceSession(str(model_path), options, providers=self.providers)
+        self.device = "cuda" if self.session.get_providers()[0] == "CUDAExecutionProvider" \
+            else "cpu"
+        self.stride = self.card["stride"]
+        base = height or self.card["default_height"]
+        self.heights = [2 * base, base, base // 2] if multi_scale else [base]
+        self.states = [None] * len(self.heights)
+
+    def reset(self):
+        """Forget the recurrent state: the next frame is a first frame (video start, new shot)."""
+        self.states = [None] * len(self.heights)
+
+    def __call__(self, frame_bgr):
+        runs = [self._run_scale(i, frame_bgr, height) for i, height in enumerate(self.heights)]
+        (fields, scale, valid), rest = runs[0], runs[1:]
+        if rest:
+            fields = [f[:, :valid[0], :valid[1]] for f in fields]
+            for other, _, other_valid in rest:
+                for total, field in zip(fields, other):
+                    field = field[:, :other_valid[0], :other_valid[1]]
+                    total += resize_channels(field, valid)
+            fields = [f / len(runs) for f in fields]
+        return Fields(*fields, grid_to_source=self.stride / scale)
+
+    def _run_scale(self, index, frame_bgr, height):
+        import onnxruntime as ort
+
+        scale, (h, w), (ph, pw) = network_input_size(*frame_bgr.shape[:2], height, self.stride)
+        image = np.zeros((1, ph, pw, 3), np.uint8)
+        image[0, :h, :w] = cv2.resize(frame_bgr, (w, h), interpolation=cv2.INTER_AREA
+                                      if scale < 1 else cv2.INTER_CUBIC)
+        grid = (ph // self.stride, pw // self.stride)
+        state = self.states[index]
+        if state is None or state[0].shape()[-2:] != list(grid):
+            state = [ort.OrtValue.ortvalue_from_numpy(self._zeros(spec, grid), self.device, 0)
+                     for spec in self.card["state"]]
+        binding = self.session.io_binding()
+        binding.bind_cpu_input("image", image)
+        for spec, value in zip(self.card["state"], state):
+            binding.bind_ortvalue_input(spec["input"], value)
+        for name in FIELD_NAMES:
+            binding.bind_output(name, "cpu")
+        for spec in self.card["state"]:
+            binding.bind_output(spec["output"], self.device)  # stays on the device under CUDA
+        self.session.run_with_iobinding(binding)
+        outputs = binding.get_outputs()
+        self.states[index] = outputs[len(FIELD_NAMES):]
+        fields = [outputs[i].numpy()[0] for i in range(len(FIELD_NAMES))]
+        valid = (-(-h // self.stride), -(-w // self.stride))
+        return fields, scale, valid
+
+    @staticmethod
+    def _zeros(spec, grid):
+        shape = [grid[0] if dim == "H/8" else grid[1] if dim == "W/8" else dim
+                 for dim in spec["shape"]]
+        return np.zeros(shape, dtype=np.float32)
+
+
+def resize_channels(field, size):
+    """(C, h, w) -> (C, size[0], size[1]), bilinear."""
+    channels_last = np.ascontiguousarray(field.transpose(1, 2, 0))
+    resized = [cv2.resize(channels_last[..., i:i + 256], (size[1], size[0]),
+                          interpolation=cv2.INTER_LINEAR) for i in range(0, field.shape[0], 256)]
+    resized = [r[..., None] if r.ndim == 2 else r for r in resized]
+    return np.concatenate(resized, axis=2).transpose(2, 0, 1)

@@ -60,6 +60,9 @@ class Tracker:
         fields = self.network(frame)
         tracked = self.poses.step(fields.heatmaps, fields.pafs, fields.tafs)
         keypoints = fields.to_source(tracked.keypoints)
+        # Sub-pixel peaks next to the padding can land a fraction past the frame's edge.
+        np.clip(keypoints[..., 0], 0, frame.shape[1] - 1, out=keypoints[..., 0])
+        np.clip(keypoints[..., 1], 0, frame.shape[0] - 1, out=keypoints[..., 1])
         # A person too small to start a tracklet and matched to none (id -1) is not reported.
         people = [Person(id=int(i), score=float(s), keypoints=k.astype(np.float32))
                   for i, s, k in zip(tracked.ids, tracked.scores, keypoints) if i >= 0]

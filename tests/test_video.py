@@ -6,10 +6,11 @@ import cv2
 import numpy as np
 import pytest
 
+from conftest import SHARED_DATA
 from staf_deploy.video import (
     MAX_CONSECUTIVE_BAD_FRAMES, CorruptFrameWarning, ShotChangeDetector, VideoError, open_video)
 
-DATA = "/work/shared/data"
+DATA = str(SHARED_DATA)
 VTEST = os.path.join(DATA, "vtest.avi")
 CAM01 = os.path.join(DATA, "cam01.mp4")
 needs_data = pytest.mark.skipif(not os.path.exists(VTEST), reason="shared sample videos not present")

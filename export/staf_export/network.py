@@ -188,7 +188,10 @@ class StafStep(nn.Module):
         Returns heatmaps, pafs, tafs, then the next state in the same order as the state input.
         """
         x = image.permute(0, 3, 1, 2).float().contiguous()  # the pretrained net takes BGR 0..255 as is
-        features = self.backbone(x)
+        return self.step_from_features(self.backbone(x), *state)
+
+    def step_from_features(self, features, *state):
+        """The step after the backbone (training runs on cached backbone features)."""
         *fields, started = state
         previous = dict(zip(self.state_channels(), fields))
         first = started.sum() <= 0

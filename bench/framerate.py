@@ -1,7 +1,7 @@
 """Tracking accuracy against frame rate: STAF's TAF tracking and two baselines without TAFs.
 
-For each clip and each frame rate (every frame, every 2nd, every 4th), the tested model runs
-on the kept frames only (so its TAFs link frames that far apart) and PoseTracker gives the STAF
+For each clip, each tested model and each frame rate (every frame, every 2nd, every 4th), the
+model runs on the kept frames only (so its TAFs link frames that far apart) and PoseTracker gives the STAF
 ids. The same per-frame decoded poses also go to the two baselines of bench/baselines.py
 (greedy keypoint distance to the previous frame; Lucas-Kanade flow, then keypoint distance).
 
@@ -11,7 +11,7 @@ the kept frames. Both are written as PoseTrack 2018 JSON and scored by staf_depl
 (what staf-eval prints), which derives each pseudo-ground-truth person's head box from its
 keypoints. Note the bias: the pseudo-ground-truth ids come from STAF's own tracker.
 
-    python bench/framerate.py [--model M.onnx] [--gt-model I.onnx] [--quick] [--json F]
+    python bench/framerate.py [MODEL.onnx ...] [--gt-model I.onnx] [--quick] [--json F]
 """
 
 import argparse
@@ -48,6 +48,7 @@ class Clip:
 
 CLIPS = [Clip(DATA / "vtest.avi", 0, 300, 576), Clip(DATA / "cam02.mp4", 0, 100, 736)]
 QUICK_FRAMES = {"vtest.avi": 40, "cam02.mp4": 24}
+GT_MODEL = REPO / "models" / "staf-I-B-coco18.onnx"
 
 
 def kept_frames(clip, step):
@@ -108,8 +109,8 @@ def score(gt_results, results, video_info, card, folder):
             "head_boxes_derived": report["ground_truth"]["head_boxes_derived_from_keypoints"]}
 
 
-def run(model, gt_model, height, clips):
-    print_header(model, height)
+def run(models, gt_model, height, clips):
+    print_header(height)
     rows, ground_truths = [], []
     for clip in clips:
         video_info = open_video(clip.path).info()
@@ -119,32 +120,34 @@ def run(model, gt_model, height, clips):
             "model": Path(gt_model).name, "height": clip.gt_height,
             "people_per_frame": float(np.mean([len(r.people) for r in gt_results])),
             "tracks": len({p.id for r in gt_results for p in r.people})})
-        for step in STEPS:
-            results = track_three_ways(model, clip, step, height)
-            for name in TRACKERS:
-                with tempfile.TemporaryDirectory() as folder:
-                    figures = score(gt_results, results[name], video_info, card, folder)
-                rows.append({"clip": clip.path.name, "step": step,
-                             "fps": video_info["fps"] / step, "frames": len(results[name]),
-                             "tracker": name, **figures})
-                print_row(rows[-1])
+        for model in models:
+            for step in STEPS:
+                results = track_three_ways(model, clip, step, height)
+                for name in TRACKERS:
+                    with tempfile.TemporaryDirectory() as folder:
+                        figures = score(gt_results, results[name], video_info, card, folder)
+                    rows.append({"clip": clip.path.name, "model": Path(model).name,
+                                 "step": step, "fps": video_info["fps"] / step,
+                                 "frames": len(results[name]), "tracker": name, **figures})
+                    print_row(rows[-1])
     for gt in ground_truths:
         print(f"pseudo-ground-truth {gt['clip']}: {gt['model']} at height {gt['height']}, "
               f"frames {gt['start']}-{gt['start'] + gt['frames'] - 1}, "
               f"{gt['people_per_frame']:.1f} people per frame, {gt['tracks']} tracks")
-    return {"model": Path(model).name, "height": height, "ground_truth": ground_truths,
-            "rows": rows}
+    return {"models": [Path(model).name for model in models], "height": height,
+            "ground_truth": ground_truths, "rows": rows}
 
 
-def print_header(model, height):
-    print(f"accuracy vs frame rate: {Path(model).name} at height {height}; pseudo-ground-truth "
-          "as below; MOTA, AP, precision, recall in %, id switches summed over 15 joints")
-    print(f"{'clip':<11}{'fps':>6}{'frames':>7}  {'tracker':<19}{'MOTA':>6}{'IDsw':>6}"
-          f"{'tracks':>7}{'AP':>6}{'prec':>6}{'rec':>6}")
+def print_header(height):
+    print(f"accuracy vs frame rate, tested models at height {height}; pseudo-ground-truth as "
+          "below; MOTA, AP, precision, recall in %, id switches summed over 15 joints")
+    print(f"{'clip':<11}{'model':<23}{'fps':>5}{'frames':>7}  {'tracker':<19}{'MOTA':>6}"
+          f"{'IDsw':>6}{'tracks':>7}{'AP':>6}{'prec':>6}{'rec':>6}")
 
 
 def print_row(row):
-    print(f"{row['clip']:<11}{row['fps']:>6.1f}{row['frames']:>7}  {row['tracker']:<19}"
+    print(f"{row['clip']:<11}{row['model']:<23}{row['fps']:>5.1f}{row['frames']:>7}  "
+          f"{row['tracker']:<19}"
           f"{row['mota']:>6.1f}{row['id_switches']:>6}{row['tracks']:>7}{row['ap']:>6.1f}"
           f"{row['precision']:>6.1f}{row['recall']:>6.1f}")
 
@@ -159,14 +162,15 @@ def main():
     from staf_models import DEFAULT_MODEL
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="the model tested")
-    parser.add_argument("--gt-model", type=Path, default=REPO / "models" / "staf-I-B-coco18.onnx",
+    parser.add_argument("models", nargs="*", type=Path, default=[GT_MODEL, DEFAULT_MODEL],
+                        help="the models tested (default: Model I and the default model)")
+    parser.add_argument("--gt-model", type=Path, default=GT_MODEL,
                         help="the model whose tracks are the pseudo-ground-truth")
     parser.add_argument("--height", type=int, default=368, help="the tested model's input height")
     parser.add_argument("--quick", action="store_true", help="a few frames per clip")
     parser.add_argument("--json", type=Path, help="also save the figures here")
     args = parser.parse_args()
-    figures = run(args.model, args.gt_model, args.height, clips_for(args.quick))
+    figures = run(args.models, args.gt_model, args.height, clips_for(args.quick))
     if args.json:
         args.json.write_text(json.dumps(figures, indent=2))
 

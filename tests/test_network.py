@@ -4,6 +4,7 @@ import json
 
 import cv2
 import numpy as np
+import onnx
 import onnxruntime as ort
 import pytest
 
@@ -90,3 +91,8 @@ def test_exported_step_matches_pytorch_over_a_real_sequence(tmp_path, paf_weight
         assert ours[2].shape[1] == 2 * len(card["taf_links"])
         onnx_state, torch_state = ours[3:], list(theirs[3:])
     assert onnx_state[-1][0] == 1.0  # the step marks the state as started
+    if model_type != "I":  # stage 1 (20 convolutions) runs on first frames only
+        graph = onnx.load(str(path)).graph
+        (choose,) = [n for n in graph.node if n.op_type == "If"]
+        then_branch = next(a.g for a in choose.attribute if a.name == "then_branch")
+        assert sum(n.op_type == "Conv" for n in then_branch.node) == 20

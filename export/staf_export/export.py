@@ -33,9 +33,8 @@ FIRST_FRAME = {
          "current frame's features and PAFs as the previous ones (no motion).",
     "II": "all-zero state marks a first frame (state_started = 0): the graph runs the "
           "pretrained shallow stage 1 on the frame and feeds its PAFs and heatmaps to the "
-          "recurrent stage as if they came from a previous frame. Stage 1 is computed every "
-          "step and selected with Where (torch.cond did not export with dynamic sizes), which "
-          "costs about one stage per step.",
+          "recurrent stage as if they came from a previous frame. An ONNX If holds stage 1, so "
+          "later frames do not compute it.",
 }
 FIRST_FRAME["III"] = FIRST_FRAME["II"]
 
@@ -45,6 +44,11 @@ def build_step(model_type, topology, skeleton="COCO-18", graph_path=None):
     if graph_path is not None:
         load_pretrained(step, graph_path)
     return step.eval()
+
+
+def model_slug(skeleton_name):
+    """"COCO-18" -> "coco18", as the shipped files are named."""
+    return "".join(c for c in skeleton_name.lower() if c.isalnum())
 
 
 def state_names(step):
@@ -60,7 +64,7 @@ def model_card(step, weights_sha256=None, training=None):
                   "dtype": "float32"})
     return {
         "format": CARD_FORMAT,
-        "name": f"staf-{step.model_type}-{step.topology}-{step.skeleton['name'].lower()}",
+        "name": f"staf-{step.model_type}-{step.topology}-{model_slug(step.skeleton['name'])}",
         "model_type": step.model_type,
         "topology": step.topology,
         "stride": STRIDE,
@@ -122,6 +126,8 @@ def export_step(step, path, card, example_height=DEFAULT_HEIGHT, example_width=4
                                                     "state": dynamic["state"]},
                                     external_data=False)
     model = program.model_proto
+    if step.model_type != "I":
+        compute_first_frame_path_only_on_first_frames(model)
     model.graph.name = card["name"]
     entry = model.metadata_props.add()
     entry.key, entry.value = CARD_KEY, json.dumps(card)
@@ -131,3 +137,52 @@ def export_step(step, path, card, example_height=DEFAULT_HEIGHT, example_width=4
     onnx.save(model, temporary)
     temporary.replace(path)
     return path
+
+
+def compute_first_frame_path_only_on_first_frames(model):
+    """Turn `Where(first, stage_1(V), state)` into `If(first, stage_1(V), state)`.
+
+    torch.cond does not export with dynamic sizes, so the network selects its first-frame path
+    with Where, which evaluates stage 1 on every frame. Here the nodes that only feed the
+    Where's first-frame inputs move into the then-branch of an If, so later frames skip them.
+    """
+    from onnx import TensorProto, helper
+
+    graph = model.graph
+    nodes = list(graph.node)  # positions identify nodes (protobuf wrappers are not stable)
+    selects = [i for i, n in enumerate(nodes) if n.op_type == "Where" and n.input[2] in
+               ("state_pafs", "state_heatmaps")]
+    if len(selects) != 2 or nodes[selects[0]].input[0] != nodes[selects[1]].input[0]:
+        raise ValueError("exported graph lacks the first-frame Where pair")
+    producer = {out: i for i, n in enumerate(nodes) for out in n.output}
+    branch, pending = set(), [nodes[i].input[1] for i in selects]
+    while pending:  # every ancestor of the first-frame inputs...
+        index = producer.get(pending.pop())
+        if index is not None and index not in branch:
+            branch.add(index)
+            pending.extend(nodes[index].input)
+    needed_outside = {o.name for o in graph.output}
+    changed = True
+    while changed:  # ...that nothing outside the branch needs
+        for i, node in enumerate(nodes):
+            if i not in branch and i not in selects:
+                needed_outside.update(node.input)
+        kept_before = len(branch)
+        branch = {i for i in branch if not needed_outside.intersection(nodes[i].output)}
+        changed = len(branch) != kept_before
+    selects = [nodes[i] for i in selects]
+    moved = [n for i, n in enumerate(nodes) if i in branch]
+    float_output = lambda name: helper.make_tensor_value_info(name, TensorProto.FLOAT, None)
+    then_graph = helper.make_graph(moved, "first_frame", [],
+                                   [float_output(s.input[1]) for s in selects])
+    else_graph = helper.make_graph(
+        [helper.make_node("Identity", [s.input[2]], [s.input[2] + "_carried"]) for s in selects],
+        "later_frames", [], [float_output(s.input[2] + "_carried") for s in selects])
+    choose = helper.make_node("If", [selects[0].input[0]], [s.output[0] for s in selects],
+                              name="first_frame_path", then_branch=then_graph,
+                              else_branch=else_graph)
+    kept = [n for i, n in enumerate(nodes) if i not in branch and n not in selects]
+    position = min(i for i, n in enumerate(kept)
+                   if any(s.output[0] in n.input for s in selects))
+    del graph.node[:]
+    graph.node.extend(kept[:position] + [choose] + kept[position:])

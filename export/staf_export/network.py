@@ -204,8 +204,8 @@ class StafStep(nn.Module):
             next_state = [features, pafs, tafs]
         else:
             # First frame: the shallow stage 1 stands in for the previous frame's output.
-            # Computed every frame and selected with Where: torch.cond does not export here
-            # with dynamic sizes (see the model card's "first_frame").
+            # Selected with Where (torch.cond does not export with dynamic sizes); the
+            # exporter turns the Where into an If so that later frames skip stage 1.
             stage = self.stages[0]
             prev_features = torch.where(first, features, previous["features"])
             prev_pafs = torch.where(first, stage.paf(features), previous["pafs"])

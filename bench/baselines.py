@@ -43,7 +43,8 @@ def match_greedy(reference, poses, sizes, gate, min_shared):
     # Pairs sharing too few keypoints have no distance (not 0): they must not sort first.
     relative[(num_shared < min_shared) | (relative > gate)] = np.inf
     taken = np.zeros(len(reference), dtype=bool)
-    for r, p in zip(*np.unravel_index(np.argsort(relative, axis=None, kind="stable"), relative.shape)):
+    closest_first = np.argsort(relative, axis=None, kind="stable")
+    for r, p in zip(*np.unravel_index(closest_first, relative.shape)):
         if relative[r, p] == np.inf:
             break
         if not taken[r] and matches[p] < 0:
@@ -93,8 +94,8 @@ class LucasKanadeTracker(KeypointDistanceTracker):
 
     def __init__(self, gate=0.5, min_shared=3, min_keypoints_new=5, window=21, levels=3):
         super().__init__(gate, min_shared, min_keypoints_new)
-        self.flow_options = dict(winSize=(window, window), maxLevel=levels - 1,
-                                 criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+        criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+        self.flow_options = dict(winSize=(window, window), maxLevel=levels - 1, criteria=criteria)
 
     def reset(self):
         super().reset()

@@ -1,8 +1,8 @@
 """Tracking accuracy against frame rate: STAF's TAF tracking and two baselines without TAFs.
 
 For each clip, each tested model and each frame rate (every frame, every 2nd, every 4th), the
-model runs on the kept frames only (so its TAFs link frames that far apart) and PoseTracker gives the STAF
-ids. The same per-frame decoded poses also go to the two baselines of bench/baselines.py
+model runs on the kept frames only (so its TAFs link frames that far apart) and PoseTracker
+gives the STAF ids. The same per-frame decoded poses also go to the two baselines of bench/baselines.py
 (greedy keypoint distance to the previous frame; Lucas-Kanade flow, then keypoint distance).
 
 Ground truth: none exists for these clips, so the pseudo-ground-truth is Model I tracked by

@@ -124,11 +124,271 @@ def main():
                                      "load_after": os.getloadavg()[0]}
     figures["total_seconds"] = time.perf_counter() - started
 
-    import report
-
-    report.write(figures, out)
+    write_report(figures, out)
     print(f"\nwrote {out / 'BENCHMARKS.md'}, its plots and benchmarks.json in "
           f"{figures['total_seconds'] / 60:.1f} minutes")
+
+
+# ---------------------------------------------------------------------------------------------
+# The report
+
+
+def table(header, rows):
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(cell) for cell in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def plot_end_to_end(rows, path):
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(figsize=(7, 0.8 + 0.6 * len(rows)))
+    left = np.zeros(len(rows))
+    names = [row["model"].removesuffix(".onnx") for row in rows]
+    for part, label in PART_LABELS.items():
+        values = np.array([row[f"{part}_ms"] for row in rows])
+        axes.barh(names, values, left=left, label=label)
+        left += values
+    for y, row in enumerate(rows):
+        axes.text(left[y], y, f" {row['fps']:.1f} fps", va="center")
+    axes.set_xlim(0, left.max() * 1.2)
+    axes.invert_yaxis()
+    axes.set_xlabel("ms per frame (mean)")
+    axes.set_title(f"staf-track pipeline, {rows[0]['video']}, input "
+                   f"{rows[0]['network_input'][0]} x {rows[0]['network_input'][1]}, CPU")
+    axes.legend(loc="lower right", fontsize="small")
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def plot_decoder_scaling(rows, path):
+    import matplotlib.pyplot as plt
+
+    people = [row["people"] for row in rows]
+    figure, axes = plt.subplots(figsize=(6, 4))
+    axes.plot(people, [row["ms_median"] for row in rows], "o-", label="median")
+    axes.plot(people, [row["ms_p90"] for row in rows], "s--", label="90th percentile")
+    axes.set_xlabel("people in the frame")
+    axes.set_ylabel("decoder + tracker ms per frame")
+    axes.set_ylim(bottom=0)
+    axes.set_title("PoseTracker.step on oracle fields (46 x 82 grid)")
+    axes.grid(alpha=0.3)
+    axes.legend()
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def plot_framerate(figures, path):
+    import matplotlib.pyplot as plt
+
+    rows = figures["rows"]
+    clips = list(dict.fromkeys(row["clip"] for row in rows))
+    models = list(dict.fromkeys(row["model"] for row in rows))
+    styles = ["-", "--", ":", "-."]
+    figure, axes = plt.subplots(2, len(clips), figsize=(5.5 * len(clips), 7), squeeze=False)
+    for column, clip in enumerate(clips):
+        for row_number, (metric, label) in enumerate((("mota", "MOTA (%)"),
+                                                      ("id_switches", "id switches"))):
+            axes_here = axes[row_number, column]
+            for model, style in zip(models, styles):
+                for colour, tracker in zip(("C0", "C1", "C2"), framerate.TRACKERS):
+                    points = [r for r in rows if r["clip"] == clip and r["model"] == model
+                              and r["tracker"] == tracker]
+                    axes_here.plot([r["fps"] for r in points], [r[metric] for r in points],
+                                   style, marker="o", color=colour,
+                                   label=f"{tracker}, {model.removesuffix('.onnx')}")
+            fps = sorted({r["fps"] for r in rows if r["clip"] == clip})
+            axes_here.set_xscale("log", base=2)
+            axes_here.set_xticks(fps, [f"{f:g}" for f in fps])
+            axes_here.minorticks_off()
+            axes_here.set_xlabel("frames per second")
+            axes_here.set_ylabel(label)
+            axes_here.set_title(clip)
+            axes_here.grid(alpha=0.3)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="lower center", ncol=len(framerate.TRACKERS),
+                  fontsize="small")
+    figure.suptitle("Tracking against frame rate (pseudo-ground-truth: "
+                    f"{figures['ground_truth'][0]['model'].removesuffix('.onnx')} at full rate)")
+    figure.tight_layout(rect=(0, 0.04 + 0.025 * len(models), 1, 1))
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def write_report(figures, out):
+    plot_end_to_end(figures["end_to_end"], out / "end_to_end_split.png")
+    plot_decoder_scaling(figures["decoder_scaling"], out / "decoder_scaling.png")
+    plot_framerate(figures["framerate"], out / "mota_vs_framerate.png")
+    (out / "benchmarks.json").write_text(json.dumps(figures, indent=2) + "\n")
+    (out / "BENCHMARKS.md").write_text(markdown(figures))
+
+
+def markdown(figures):
+    settings, host = figures["settings"], figures["machine"]
+    sections = figures["sections"]
+    load = ", ".join(f"{name} {value['load_before']:.1f}" for name, value in sections.items())
+    parts = [
+        "# Benchmarks",
+        "",
+        ("**Quick smoke run: too few frames for these figures to mean much.**\n"
+         if settings["quick"] else "")
+        + f"Generated by `python bench/run_all.py{' --quick' if settings['quick'] else ''}` in "
+        f"{figures['total_seconds'] / 60:.1f} minutes; every number below comes from that run "
+        "(all of them are in `benchmarks.json`).",
+        "",
+        f"Machine: {host['cpu']}, {host['cores']} cores, {host['memory_gib']} GiB; {host['os']}; "
+        f"Python {host['python']}, numpy {host['numpy']}, onnxruntime {host['onnxruntime']} "
+        f"(CPU execution provider), OpenCV {host['opencv']}, Numba {host['numba']}.",
+        f"One-minute load average as each section started: {load}. A load above what the "
+        "benchmark itself uses means other work shared the cores, and times are inflated.",
+    ]
+    parts += step_latency_section(figures["step_latency"])
+    parts += end_to_end_section(figures["end_to_end"])
+    parts += decoder_section(figures["decoder_scaling"], settings)
+    parts += framerate_section(figures["framerate"])
+    parts += memory_section(figures["memory"])
+    return "\n".join(parts) + "\n"
+
+
+def step_latency_section(rows):
+    return [
+        "", "## Network step latency", "",
+        f"`bench/step_latency.py`: `session.run` alone at {rows[0]['input'][0]} x "
+        f"{rows[0]['input'][1]}, recurrent state fed back, frames of the sample clip.",
+        "",
+        table(["model", "type", "parameters (M)", "GFLOPs", "median ms", "p90 ms"],
+              [[r["model"], r["model_type"], f"{r['parameters'] / 1e6:.2f}", f"{r['gflops']:.2f}",
+                f"{r['median_ms']:.1f}", f"{r['p90_ms']:.1f}"] for r in rows]),
+    ]
+
+
+def end_to_end_section(rows):
+    first = rows[0]
+    return [
+        "", "## End to end", "",
+        f"`bench/end_to_end.py`: staf-track's pipeline (frames from the video, "
+        f"`Tracker.track_frame`, the JSON writer) on {first['video']}, single scale, input "
+        f"{first['network_input'][0]} x {first['network_input'][1]}, {first['frames']} timed "
+        f"frames after {first['warmup']}; mean ms per frame, each part timed in the same run "
+        "(other: shot detection, mapping to source pixels, writing).",
+        "",
+        table(["model", "decode", "network", "decoder + tracker", "other", "total", "fps",
+               "network p90", "people per frame"],
+              [[r["model"], f"{r['decode_ms']:.1f}", f"{r['network_ms']:.1f}",
+                f"{r['decoder_tracker_ms']:.1f}", f"{r['other_ms']:.1f}", f"{r['total_ms']:.1f}",
+                f"{r['fps']:.1f}", f"{r['network_ms_p90']:.1f}", f"{r['people_mean']:.1f}"]
+               for r in rows]),
+        "",
+        "Share of the network step: " + ", ".join(
+            f"{r['model']} {100 * r['network_ms'] / r['total_ms']:.0f} %" for r in rows) + ".",
+        "",
+        "![end to end split](end_to_end_split.png)",
+    ]
+
+
+def decoder_section(rows, settings):
+    first, last = rows[0], rows[-1]
+    middle = next(r for r in rows if r["people"] >= last["people"] / 2)
+    def per_person(a, b):
+        return (b["ms_median"] - a["ms_median"]) / (b["people"] - a["people"])
+
+    per_person_low, per_person_high = per_person(first, middle), per_person(middle, last)
+    return [
+        "", "## Decoder + tracker against the number of people", "",
+        "`bench/decoder_scaling.py`'s `measure`: only `PoseTracker.step` is timed, on exact "
+        "oracle fields (46 x 82 grid, COCO-18, TAF topology B) of small people spread over the "
+        f"frame, {settings['decoder_frames']} timed frames after {settings['decoder_warmup']} "
+        "per setting. The ground truth here is the synthetic poses themselves.",
+        "",
+        table(["people", "decoded", "tracked", "median ms", "p90 ms"],
+              [[r["people"], f"{r['decoded_people_mean']:.1f}", f"{r['tracked_people_mean']:.1f}",
+                f"{r['ms_median']:.2f}", f"{r['ms_p90']:.2f}"] for r in rows]),
+        "",
+        f"What the curve shows: from {first['people']} to {last['people']} people the median "
+        f"goes from {first['ms_median']:.2f} to {last['ms_median']:.2f} ms "
+        f"({last['ms_median'] / first['ms_median']:.1f}x). Each added person costs "
+        f"{per_person_low:.3f} ms between {first['people']} and {middle['people']} people and "
+        f"{per_person_high:.3f} ms between {middle['people']} and {last['people']}; a cost "
+        "per person that rises with the count means a superlinear term. The paper's claim "
+        "(runtime nearly independent of the number of people) holds here only as far as the "
+        f"decoder stays small next to the network step (see End to end).",
+        "",
+        "![decoder scaling](decoder_scaling.png)",
+    ]
+
+
+def framerate_section(figures):
+    rows = figures["rows"]
+    gt_rows = [[g["clip"], f"{g['start']}-{g['start'] + g['frames'] - 1}", g["model"],
+                g["height"], f"{g['people_per_frame']:.1f}", g["tracks"]]
+               for g in figures["ground_truth"]]
+    best = []
+    for clip, model, step in dict.fromkeys((r["clip"], r["model"], r["step"]) for r in rows):
+        group = [r for r in rows if (r["clip"], r["model"], r["step"]) == (clip, model, step)]
+        top = max(group, key=lambda r: r["mota"])
+        fewest = min(group, key=lambda r: r["id_switches"])
+        best.append(f"{clip}, {model}, 1/{step} rate: best MOTA {top['tracker']} "
+                    f"({top['mota']:.1f}), fewest id switches {fewest['tracker']} "
+                    f"({fewest['id_switches']})")
+    return [
+        "", "## Tracking accuracy against frame rate", "",
+        "`bench/framerate.py`: each tested model runs at height "
+        f"{figures['height']} on every frame, every 2nd and every 4th frame of each clip (its "
+        "TAFs then link frames that far apart). Three trackers give ids to the same per-frame "
+        "decoded poses: (a) STAF, `PoseTracker` (TAF votes, then its distance fallback and "
+        "occlusion memory); (b) greedy keypoint distance to the previous frame's poses; "
+        "(c) the paper's Lucas-Kanade baseline: the previous frame's keypoints moved by "
+        "pyramidal LK (21 x 21 window, 3 levels), then greedy keypoint distance. (b) and (c) "
+        "match consecutive frames only (no occlusion memory), with a gate of half the "
+        "previous pose's size (`bench/baselines.py`).",
+        "",
+        "**Ground truth used by every figure in this section: pseudo-ground-truth**, not human "
+        "labels (none exist for these clips): the tracks of the model below, run by STAF at "
+        "the full frame rate at a larger input height, written as PoseTrack 2018 JSON and "
+        "scored with `staf_deploy.evaluation` (what `staf-eval` prints), which derives each "
+        "person's head box from its keypoints. For a subsampled run it is restricted to the "
+        "kept frames. Its ids come from STAF's own tracker, which favours (a); MOTA also "
+        "counts every disagreement in the poses themselves, which all three trackers share "
+        "(compare AP), so the differences between trackers come mostly from id switches (and from "
+        "which small unmatched poses each one leaves unreported).",
+        "",
+        table(["clip", "frames", "pseudo-GT model", "height", "people per frame", "tracks"],
+              gt_rows),
+        "",
+        table(["clip", "model", "fps", "frames", "tracker", "MOTA", "id switches", "tracks",
+               "AP", "precision", "recall"],
+              [[r["clip"], r["model"], f"{r['fps']:g}", r["frames"], r["tracker"],
+                f"{r['mota']:.1f}", r["id_switches"], r["tracks"], f"{r['ap']:.1f}",
+                f"{r['precision']:.1f}", f"{r['recall']:.1f}"] for r in rows]),
+        "",
+        "MOTA, AP, precision and recall are the PoseTrack totals (mean over 15 joints), in %; "
+        "id switches are summed over the 15 joints; tracks is the number of distinct ids "
+        "reported.",
+        "",
+        *[f"- {line}" for line in best],
+        "",
+        "![MOTA against frame rate](mota_vs_framerate.png)",
+    ]
+
+
+def memory_section(figures):
+    samples = figures["samples"]
+    return [
+        "", "## Memory", "",
+        f"`bench/memory.py`: a fresh process tracks {figures['frames']} frames of "
+        f"{figures['video']} (looped) with {figures['model']} at the default height, writing "
+        f"JSON, and samples its resident set size every {figures['every']} frames.",
+        "",
+        table(["frames", *[str(n) for n, _ in samples]],
+              [["RSS (MB)", *[f"{mb:.0f}" for _, mb in samples]]]),
+        "",
+        f"Peak RSS {figures['peak_mb']:.0f} MB. Growth over the samples from frame "
+        f"{2 * figures['every']} on: {figures['slope_mb_per_100_frames']:+.2f} MB per 100 "
+        f"frames (the JSON output itself, {figures['output_mb']:.1f} MB, streams to disk). "
+        f"Shot changes detected: {figures['shot_changes']}.",
+    ]
 
 
 if __name__ == "__main__":

@@ -74,11 +74,11 @@ def test_a_few_training_steps_lower_the_loss_and_the_export_still_runs(small_cli
                                                                        paf_weights):
     config, real, synthetic = small_clips
     step = build_step("II", "B", graph_path=paf_weights)
-    before = sum(float(v) for v in clip_loss(step, real, config.taf_width).values())
+    before = sum(v.item() for v in clip_loss(step, real, config.taf_width).values())
     train_config = TrainingConfig(model_type="II", topology="B", steps=6, learning_rate=3e-4)
     train(step, [real], train_config, log=lambda message: None)
     with torch.no_grad():
-        after = sum(float(v) for v in clip_loss(step, real, config.taf_width).values())
+        after = sum(v.item() for v in clip_loss(step, real, config.taf_width).values())
     assert after < before
     path = export_step(step, tmp_path / "trained.onnx", model_card(step))
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])

@@ -326,7 +326,7 @@ def clip_loss(step, clip, taf_width):
     features, pafs, heatmaps = tensor(clip.features), tensor(clip.pafs), tensor(clip.heatmaps)
     tafs, mask = tensor(clip.taf_targets(step.links, taf_width)), tensor(clip.taf_mask)
     state = step.zero_state(*features.shape[2:])
-    losses = {"pafs": 0.0, "heatmaps": 0.0, "tafs": 0.0}
+    losses = {name: torch.zeros(()) for name in ("pafs", "heatmaps", "tafs")}
     for t in range(len(features)):
         out = step.step_from_features(features[t:t + 1], *state)
         if step.model_type != "I":
@@ -356,7 +356,7 @@ def train(step, clips, config, log=print):
         total.backward()
         optimiser.step()
         schedule.step()
-        history.append({k: float(v) for k, v in losses.items()})
+        history.append({k: v.item() for k, v in losses.items()})
         if (iteration + 1) % max(config.steps // 20, 1) == 0 or iteration == 0:
             recent = history[-max(config.steps // 20, 1):]
             mean = {k: float(np.mean([h[k] for h in recent])) for k in recent[0]}
@@ -370,7 +370,7 @@ def train(step, clips, config, log=print):
 def mean_losses(step, clips, taf_width):
     with torch.no_grad():
         losses = [clip_loss(step, clip, taf_width) for clip in clips]
-    return {k: round(float(np.mean([float(l[k]) for l in losses])), 6) for k in losses[0]}
+    return {k: round(float(np.mean([l[k].item() for l in losses])), 6) for k in losses[0]}
 
 
 def describe(config):

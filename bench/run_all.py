@@ -7,7 +7,7 @@ bench/memory.py (peak RSS of a 1,000-frame run). Each prints its figures as it g
 docs/BENCHMARKS.md (tables), docs/*.png (plots) and docs/benchmarks.json (every figure) are
 written. Every number in them comes from this run.
 
-    python bench/run_all.py            # the full run, about 15 minutes on 2 cores
+    python bench/run_all.py            # the full run: 29 min on 2 busy cores, less when idle
     python bench/run_all.py --quick    # a few frames of each, into /tmp/staf-benchmarks-quick
 """
 

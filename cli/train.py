@@ -1,6 +1,7 @@
 """staf-train: train the temporal half of STAF models on real footage, labelled by Model I."""
 
 import json
+import pickle
 import sys
 import time
 from dataclasses import replace
@@ -8,7 +9,7 @@ from pathlib import Path
 
 import click
 
-DEFAULT_STEPS = {"I": 300, "II": 1200, "III": 800}
+DEFAULT_STEPS = {"I": 300, "II": 1000, "III": 600}
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
@@ -29,15 +30,17 @@ DEFAULT_STEPS = {"I": 300, "II": 1200, "III": 800}
 @click.option("--synthetic", type=click.IntRange(1), default=None,
               help="Video Mode sequences per still, 4x that per video (default 8).")
 @click.option("--seed", type=int, default=0, show_default=True)
-def main(models, weights, data, out_dir, steps, sequences, synthetic, seed):
+@click.option("--cache", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Keep the labelled clips in this file and reuse them when it exists "
+                   "(several GB; labelling takes minutes).")
+def main(models, weights, data, out_dir, steps, sequences, synthetic, seed, cache):
     """Train TAF blocks (Model I), the recurrent stage + TAF block (II) or the [L,R] block + K
     (III) in Video Mode, with the backbone frozen and its features cached."""
     import torch
 
     from staf_export.export import build_step, export_step, model_card, sha256_of
-    from staf_export.training import (HELD_OUT, TRAINING_STILLS, TRAINING_VIDEOS, Labeller,
-                                      TrainingConfig, build_dataset, clip_windows, mean_losses,
-                                      read_video, real_clip, describe, train)
+    from staf_export.training import (HELD_OUT, TRAINING_STILLS, TRAINING_VIDEOS,
+                                      TrainingConfig, describe, mean_losses, train)
 
     wanted = [tuple(item.split("-")) for item in models.split(",")]
     for model_type, topology in wanted:
@@ -45,7 +48,6 @@ def main(models, weights, data, out_dir, steps, sequences, synthetic, seed):
             raise click.ClickException(f"unknown model {model_type}-{topology}")
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(seed)
-    torch.set_num_threads(max(torch.get_num_threads(), 1))
     base = TrainingConfig(seed=seed)
     if sequences:
         base = replace(base, real_sequences=sequences)
@@ -53,15 +55,16 @@ def main(models, weights, data, out_dir, steps, sequences, synthetic, seed):
         base = replace(base, synthetic_sequences=synthetic)
     log = lambda message: click.echo(message, err=True)
     started = time.perf_counter()
-    labeller = Labeller(build_step("I", "B", graph_path=weights), base)
-    clips = build_dataset(data, labeller, base, log)
-    import numpy as np
-    rng = np.random.default_rng(seed + 1)
-    held_out = [real_clip(f"{name} {where}", window, labeller, base)
-                for name in HELD_OUT
-                for where, window in clip_windows(read_video(data / name, 0.25),
-                                                  base.sequence_length, base.max_skip, 24, rng,
-                                                  (288, 272))]
+    if cache is not None and cache.is_file():
+        with cache.open("rb") as file:
+            clips, held_out = pickle.load(file)
+        log(f"{cache}: {len(clips)} training and {len(held_out)} held-out clips")
+    else:
+        clips, held_out = labelled_clips(build_step("I", "B", graph_path=weights), data, base,
+                                         seed, log)
+        if cache is not None:
+            with cache.open("wb") as file:
+                pickle.dump((clips, held_out), file, protocol=5)
     dataset_seconds = time.perf_counter() - started
     report = {"dataset_seconds": round(dataset_seconds), "training_clips": len(clips),
               "held_out_clips": len(held_out), "models": {}}
@@ -78,6 +81,7 @@ def main(models, weights, data, out_dir, steps, sequences, synthetic, seed):
         after = mean_losses(step, held_out, config.taf_width)
         log(f"Model {model_type}-{topology}: held-out losses after {after} ({seconds:.0f} s)")
         tail = history[-max(len(history) // 20, 1):]
+        import numpy as np
         training = {
             "status": "trained in Video Mode" + (" (TAF block only)" if model_type == "I" else ""),
             "text": "Trained on footage labelled by Model I (the pretrained six-stage network): "
@@ -101,6 +105,24 @@ def main(models, weights, data, out_dir, steps, sequences, synthetic, seed):
         log(f"wrote {path}")
     (out_dir / "training.json").write_text(json.dumps(report, indent=2))
     log(f"done in {time.perf_counter() - started:.0f} s")
+
+
+def labelled_clips(model_one, data, config, seed, log):
+    """Training clips from the training footage, and clips of the held-out video."""
+    import numpy as np
+
+    from staf_export.training import (HELD_OUT, Labeller, build_dataset, clip_windows,
+                                      read_video, real_clip)
+
+    labeller = Labeller(model_one, config)
+    clips = build_dataset(data, labeller, config, log)
+    rng = np.random.default_rng(seed + 1)
+    held_out = [real_clip(f"{name} {where}", window, labeller, config)
+                for name in HELD_OUT
+                for where, window in clip_windows(read_video(data / name, 0.25),
+                                                  config.sequence_length, config.max_skip, 24,
+                                                  rng, (288, 272))]
+    return clips, held_out
 
 
 if __name__ == "__main__":

@@ -225,6 +225,8 @@ class PoseTracker:
         mean_distance = np.where(shared, distance, 0.0).sum(axis=-1) / np.maximum(num_shared, 1)
         acceptable = (num_shared >= options.reidentify_min_keypoints) & (
             mean_distance <= options.reidentify_distance)
+        # Pairs sharing too few keypoints (mean distance 0 by the division) must not sort first.
+        mean_distance = np.where(acceptable, mean_distance, np.inf)
         nearest_first = np.unravel_index(np.argsort(mean_distance, axis=None), mean_distance.shape)
         for t, p in zip(*nearest_first):
             if not acceptable[t, p]:

@@ -219,3 +219,26 @@ def test_transitivity_resolves_an_ambiguous_paf():
     a_wrist, b_wrist = poses[-1, 0, wrist, :2], poses[-1, 1, wrist, :2]
     assert np.linalg.norm(wrist_of_a(TrackerOptions()) - b_wrist) < TOLERANCE
     assert np.linalg.norm(wrist_of_a(TrackerOptions(transitivity_alpha=0.5)) - a_wrist) < TOLERANCE
+
+
+def test_distance_fallback_is_not_blocked_by_a_tracklet_sharing_no_keypoints():
+    from staf_deploy.skeletons import SKELETONS, taf_links
+    from staf_deploy.tracks import PoseTracker
+
+    skeleton = SKELETONS["COCO-18"]
+    tracker = PoseTracker(skeleton, taf_links(skeleton, "B"))
+    upper = np.zeros((1, 18, 3), np.float32)
+    upper[0, :8] = [[10, 5, 1], [10, 7, 1], [9, 7, 1], [9, 9, 1], [9, 11, 1], [11, 7, 1],
+                    [11, 9, 1], [11, 11, 1]]
+    legs = np.zeros((1, 18, 3), np.float32)
+    legs[0, 8:14] = [[30, 12, 1], [30, 15, 1], [30, 18, 1], [32, 12, 1], [32, 15, 1],
+                     [32, 18, 1]]
+    tracker.track_ids = np.array([7, 8])
+    tracker.track_poses = np.concatenate([legs, upper])
+    tracker.track_age = np.zeros((2, 18), np.int64)
+    tracker.track_velocity = np.zeros((2, 2), np.float32)
+    tracker.track_missing = np.zeros(2, np.int64)
+    person_track = np.array([-1])
+    claimed = np.zeros(2, bool)
+    tracker._reidentify(upper + [[0.5, 0, 0]], person_track, claimed)
+    assert person_track.tolist() == [1] and claimed.tolist() == [False, True]

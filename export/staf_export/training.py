@@ -339,6 +339,9 @@ def clip_loss(step, clip, taf_width):
 
 
 def train(step, clips, config, log=print):
+    # Zero-initialised residual branches start with tiny gradients; denormal floats would slow
+    # every CPU convolution of the backward pass many times over.
+    torch.set_flush_denormal(True)
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     parameters = trainable_parameters(step)

@@ -152,10 +152,11 @@ def print_row(row):
           f"{row['precision']:>6.1f}{row['recall']:>6.1f}")
 
 
-def clips_for(quick):
+def clips_for(quick, names=None):
+    clips = [c for c in CLIPS if names is None or c.path.name in names]
     if not quick:
-        return CLIPS
-    return [Clip(c.path, c.start, QUICK_FRAMES[c.path.name], c.gt_height) for c in CLIPS]
+        return clips
+    return [Clip(c.path, c.start, QUICK_FRAMES[c.path.name], c.gt_height) for c in clips]
 
 
 def main():
@@ -168,9 +169,11 @@ def main():
                         help="the model whose tracks are the pseudo-ground-truth")
     parser.add_argument("--height", type=int, default=368, help="the tested model's input height")
     parser.add_argument("--quick", action="store_true", help="a few frames per clip")
+    parser.add_argument("--clips", nargs="+", choices=[c.path.name for c in CLIPS],
+                        help="only these clips (cam02.mp4 is held out of training)")
     parser.add_argument("--json", type=Path, help="also save the figures here")
     args = parser.parse_args()
-    figures = run(args.models, args.gt_model, args.height, clips_for(args.quick))
+    figures = run(args.models, args.gt_model, args.height, clips_for(args.quick, args.clips))
     if args.json:
         args.json.write_text(json.dumps(figures, indent=2))
 

@@ -4,7 +4,7 @@ import colorsys
 
 import cv2
 
-from .writers import AtomicOutput, OutputError
+from .writers import AtomicOutput, CommitsOnExit, OutputError
 
 _GOLDEN_RATIO_CONJUGATE = 0.618033988749895
 
@@ -17,7 +17,7 @@ def track_colour(track_id):
     return (round(blue * 255), round(green * 255), round(red * 255))
 
 
-class OverlayWriter:
+class OverlayWriter(CommitsOnExit):
     """Writes frames with each person's skeleton drawn over them to an mp4 (mp4v), atomically."""
 
     def __init__(self, path, fps, width, height, skeleton):
@@ -84,12 +84,3 @@ class OverlayWriter:
             self._open = False
             self._writer.release()
             self._output.discard()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, traceback):
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()

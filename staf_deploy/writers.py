@@ -93,11 +93,21 @@ def _fsync(path):
         os.close(fd)
 
 
-class TrackWriter:
-    """Base of the writers: write(frame_result) per frame, then close() to commit or abort().
+class CommitsOnExit:
+    """A context manager that calls close() (commit) on a clean exit and abort() on an error."""
 
-    As a context manager it commits on a clean exit and aborts on an exception.
-    """
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, traceback):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+class TrackWriter(CommitsOnExit):
+    """Base of the writers: write(frame_result) per frame, then close() to commit or abort()."""
 
     def __init__(self, output):
         self._output = output
@@ -124,15 +134,6 @@ class TrackWriter:
             self._open = False
             self._release()
             self._output.discard()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, traceback):
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
 
     def _write(self, frame_result):
         raise NotImplementedError

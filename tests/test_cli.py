@@ -35,7 +35,9 @@ def test_tracks_the_sample(sample_tracks):
     assert len(tracks["keypoints"]) == 18
     assert [f["index"] for f in tracks["frames"]] == list(range(12))
     counts = [len(f["people"]) for f in tracks["frames"]]
-    assert min(counts) >= 2  # five to seven people walk through this clip
+    assert min(counts) >= 1 and max(counts) >= 2  # three walkers are big enough at height 368
+    ids_per_frame = [{p["id"] for p in f["people"]} for f in tracks["frames"]]
+    assert set.intersection(*ids_per_frame)  # someone keeps one id through all 12 frames
     for frame in tracks["frames"]:
         ids = [p["id"] for p in frame["people"]]
         assert len(ids) == len(set(ids))

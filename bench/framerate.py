@@ -172,8 +172,18 @@ def main():
     parser.add_argument("--clips", nargs="+", choices=[c.path.name for c in CLIPS],
                         help="only these clips (cam02.mp4 is held out of training)")
     parser.add_argument("--json", type=Path, help="also save the figures here")
+    parser.add_argument("--record", action="store_true",
+                        help="store each model's STAF rows in its model card (ONNX metadata)")
     args = parser.parse_args()
     figures = run(args.models, args.gt_model, args.height, clips_for(args.quick, args.clips))
+    if args.record:
+        from step_latency import record
+        for model in args.models:
+            rows = [row for row in figures["rows"]
+                    if row["model"] == Path(model).name and row["tracker"] == TRACKERS[0]]
+            record(Path(model), "tracking_vs_pseudo_ground_truth",
+                   {"ground_truth": figures["ground_truth"], "height": args.height,
+                    "rows": rows})
     if args.json:
         args.json.write_text(json.dumps(figures, indent=2))
 

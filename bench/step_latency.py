@@ -123,16 +123,17 @@ def main():
         print(f"{path.name:<26}{parameters / 1e6:>11.2f}{gflops:>9.2f}{row['median_ms']:>11.1f}"
               f"{row['p90_ms']:>9.1f}")
         if args.record:
-            record(path, row)
+            record(path, "step_latency_cpu", row)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))
 
 
-def record(path, row):
+def record(path, key, figures):
+    """Store `figures` in the model card of the ONNX file at `path`, under measured[key]."""
     model = onnx.load(str(path))
     entry = next(p for p in model.metadata_props if p.key == CARD_KEY)
     card = json.loads(entry.value)
-    card.setdefault("measured", {})["step_latency_cpu"] = row
+    card.setdefault("measured", {})[key] = figures
     entry.value = json.dumps(card)
     temporary = path.with_name(path.name + ".partial")
     onnx.save(model, str(temporary))

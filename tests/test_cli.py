@@ -136,3 +136,16 @@ def test_render_writes_an_overlay_video(tmp_path):
     assert result.exit_code == 0, result.output
     capture = cv2.VideoCapture(str(tmp_path / "overlay.mp4"))
     assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == 4
+
+
+def test_staf_eval_reads_what_staf_track_writes(tmp_path):
+    from cli.evaluate import main as staf_eval
+
+    out = tmp_path / "vtest-walkers.json"
+    result, _ = run(SAMPLE, "-o", out, "--max-frames", 3, "--format", "posetrack18")
+    assert result.exit_code == 0, result.output
+    evaluation = CliRunner().invoke(staf_eval, ["--gt", str(out), "--pred", str(out)])
+    assert evaluation.exit_code == 0, evaluation.output
+    assert "Total" in evaluation.output and "derived" in evaluation.output.lower()
+    total_ap = [line for line in evaluation.output.splitlines() if "AP" in line]
+    assert total_ap and "100.0" in total_ap[-1]

@@ -24,7 +24,7 @@ from onnx import numpy_helper, shape_inference
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-from staf_deploy.step import CARD_KEY, validate_card  # noqa: E402
+from staf_deploy.step import CARD_KEY, validate_card, zero_state  # noqa: E402
 
 DEFAULT_MODELS = ["staf-I-B-coco18.onnx", "staf-II-B-coco18.onnx", "staf-III-B-coco18.onnx"]
 CLIP = REPO / "samples" / "vtest-walkers.mp4"
@@ -77,8 +77,8 @@ def time_steps(model_path, frames, warmup, threads):
     session = ort.InferenceSession(str(model_path), options, providers=["CPUExecutionProvider"])
     card = validate_card(model_path, session)
     grid = (frames[0].shape[1] // 8, frames[0].shape[2] // 8)
-    state = {s["input"]: np.zeros([grid[0] if d == "H/8" else grid[1] if d == "W/8" else d
-                                   for d in s["shape"]], np.float32) for s in card["state"]}
+    state = {spec["input"]: zeros
+             for spec, zeros in zip(card["state"], zero_state(card, grid))}
     outputs = ["heatmaps", "pafs", "tafs"] + [s["output"] for s in card["state"]]
     times = []
     for index, frame in enumerate(frames[:warmup] + frames):

@@ -146,8 +146,8 @@ class NetworkStep:
         grid = (ph // self.stride, pw // self.stride)
         state = self.states[index]
         if state is None or state[0].shape()[-2:] != list(grid):
-            state = [ort.OrtValue.ortvalue_from_numpy(self._zeros(spec, grid), self.device, 0)
-                     for spec in self.card["state"]]
+            state = [ort.OrtValue.ortvalue_from_numpy(zeros, self.device, 0)
+                     for zeros in zero_state(self.card, grid)]
         binding = self.session.io_binding()
         binding.bind_cpu_input("image", image)
         for spec, value in zip(self.card["state"], state):
@@ -163,11 +163,13 @@ class NetworkStep:
         valid = (-(-h // self.stride), -(-w // self.stride))
         return fields, scale, valid
 
-    @staticmethod
-    def _zeros(spec, grid):
-        shape = [grid[0] if dim == "H/8" else grid[1] if dim == "W/8" else dim
-                 for dim in spec["shape"]]
-        return np.zeros(shape, dtype=np.float32)
+
+
+def zero_state(card, grid):
+    """The all-zero state of a first frame, one array per card["state"] entry, for a grid."""
+    sizes = {"H/8": grid[0], "W/8": grid[1]}
+    return [np.zeros([sizes.get(dim, dim) for dim in spec["shape"]], dtype=np.float32)
+            for spec in card["state"]]
 
 
 def resize_channels(field, size):

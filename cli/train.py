@@ -8,6 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import click
+import numpy as np
 
 DEFAULT_STEPS = {"I": 300, "II": 1000, "III": 600}
 
@@ -81,7 +82,6 @@ def main(models, weights, data, out_dir, steps, sequences, synthetic, seed, cach
         after = mean_losses(step, held_out, config.taf_width)
         log(f"Model {model_type}-{topology}: held-out losses after {after} ({seconds:.0f} s)")
         tail = history[-max(len(history) // 20, 1):]
-        import numpy as np
         training = {
             "status": "trained in Video Mode" + (" (TAF block only)" if model_type == "I" else ""),
             "text": "Trained on footage labelled by Model I (the pretrained six-stage network): "
@@ -109,8 +109,6 @@ def main(models, weights, data, out_dir, steps, sequences, synthetic, seed, cach
 
 def labelled_clips(model_one, data, config, seed, log):
     """Training clips from the training footage, and clips of the held-out video."""
-    import numpy as np
-
     from staf_export.training import (HELD_OUT, Labeller, build_dataset, clip_windows,
                                       read_video, real_clip)
 

@@ -41,15 +41,15 @@ class Fields:
         return out
 
 
-def read_card(path):
-    """The model card of a STAF step graph, checked against the graph's inputs and outputs."""
+def open_session(path, providers=("CPUExecutionProvider",), options=None):
+    """An onnxruntime session over a STAF step graph, and its model card, checked."""
     import onnxruntime as ort
 
     path = Path(path)
     if not path.is_file():
         raise ModelError(f"{path}: no such model file")
     try:
-        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        session = ort.InferenceSession(str(path), options, providers=list(providers))
     except Exception as error:  # onnxruntime raises several unrelated types for bad files
         raise ModelError(f"{path}: not an ONNX model ({str(error).splitlines()[0][:120]})")
     return session, validate_card(path, session)
@@ -108,11 +108,10 @@ class NetworkStep:
     def __init__(self, model_path, provider="auto", height=None, multi_scale=False, threads=0):
         import onnxruntime as ort
 
-        _, self.card = read_card(model_path)
         self.providers = choose_providers(provider)
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
-        self.session = ort.InferenceSession(str(model_path), options, providers=self.providers)
+        self.session, self.card = open_session(model_path, self.providers, options)
         self.device = "cuda" if self.session.get_providers()[0] == "CUDAExecutionProvider" \
             else "cpu"
         self.stride = self.card["stride"]

@@ -11,12 +11,11 @@ from pathlib import Path
 import torch
 
 from staf_deploy.skeletons import SKELETONS
+from staf_deploy.step import CARD_FORMAT, CARD_KEY
 from .network import STRIDE, StafStep
 from .weights import load_pretrained
 
 OPSET = 18
-CARD_KEY = "staf_card"
-CARD_FORMAT = "staf-step/1"
 DEFAULT_HEIGHT = 368
 RECURRENT_STAGE = 3  # of the pretrained stages 2..6, the one that drifts least when fed back
 

@@ -1,8 +1,10 @@
 """staf-track: tracked 2D poses of everyone in a video."""
 
 import contextlib
+import signal
 import statistics
 import sys
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -10,6 +12,24 @@ from pathlib import Path
 import click
 
 FORMATS = ("json", "posetrack18", "openpose")
+MAX_HEIGHT = 2048
+# Each of these stops a run the same way: every output discarded, one line, exit 128 + signal.
+STOP_SIGNALS = [getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
+                if hasattr(signal, name)]
+
+
+class Stopped(BaseException):
+    """Raised by a stop signal's handler, so that the outputs are discarded on the way out."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+class Interrupted(click.ClickException):
+    def __init__(self, signum):
+        super().__init__(f"stopped by {signal.Signals(signum).name}; no output written")
+        self.exit_code = 128 + signum
 
 
 def _one_line_warnings(message, category, filename, lineno, file=None, line=None):
@@ -18,20 +38,20 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.argument("video", type=click.Path(path_type=Path))
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
+@click.option("-o", "--output", type=click.Path(), required=True,
               help="Where to write the tracks (a directory for --format openpose).")
 @click.option("--model", type=click.Path(path_type=Path), default=None,
               help="STAF step graph (.onnx). Default: the shipped Model II-B.")
 @click.option("--provider", type=click.Choice(["auto", "cpu", "cuda"]), default="auto",
               show_default=True, help="onnxruntime execution provider.")
-@click.option("--height", type=click.IntRange(64, 2048), default=None,
+@click.option("--height", type=click.IntRange(64, MAX_HEIGHT), default=None,
               help="Network input height in pixels (default: the model card's, 368).")
 @click.option("--multi-scale", is_flag=True,
               help="Average the fields at 2x, 1x and 0.5x the height (the paper's MS; ~5x slower).")
 @click.option("--format", "output_format", type=click.Choice(FORMATS), default="json",
               show_default=True, help="json: one document; posetrack18: COCO-style PoseTrack "
               "2018; openpose: one file per frame as OpenPose's --write_json.")
-@click.option("--render", type=click.Path(path_type=Path), default=None,
+@click.option("--render", type=click.Path(), default=None,
               help="Also write an overlay video (skeletons coloured by id) to this .mp4.")
 @click.option("--start", type=click.IntRange(0), default=0, show_default=True,
               help="First frame to track.")
@@ -46,18 +66,50 @@ def main(video, output, model, provider, height, multi_scale, output_format, ren
          max_frames, occlusion_memory, no_shot_detection, quiet):
     """Track the 2D pose of everyone in VIDEO and write the tracks to OUTPUT."""
     warnings.showwarning = _one_line_warnings
+    if multi_scale and height is not None and 2 * height > MAX_HEIGHT:
+        raise click.BadParameter(f"--multi-scale also runs at twice the height, so {height} "
+                                 f"is too high: at most {MAX_HEIGHT // 2}", param_hint="--height")
     from staf_deploy.step import ModelError
     from staf_deploy.video import VideoError
     from staf_deploy.writers import OutputError
 
     try:
-        summary = run(video, output, model, provider, height, multi_scale, output_format,
-                      render, start, max_frames, occlusion_memory, no_shot_detection, quiet)
+        with _stopping_on_signals():
+            summary = run(video, output, model, provider, height, multi_scale, output_format,
+                          render, start, max_frames, occlusion_memory, no_shot_detection, quiet)
     except (ModelError, VideoError, OutputError) as error:
         raise click.ClickException(str(error)) from None
-    except KeyboardInterrupt:
-        raise click.ClickException("interrupted; no output written") from None
+    except Stopped as stop:
+        raise Interrupted(stop.signum) from None
+    except KeyboardInterrupt:  # SIGINT where no handler could be set (not the main thread)
+        raise Interrupted(signal.SIGINT) from None
+    except MemoryError:
+        raise click.ClickException("out of memory; try a smaller --height") from None
     click.echo(summary, err=True)
+
+
+@contextlib.contextmanager
+def _stopping_on_signals():
+    """While inside, SIGINT, SIGTERM and SIGHUP raise Stopped; a second one is ignored, so that
+    it cannot cut the cleanup short. A signal already ignored (SIGHUP under nohup) stays so."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # only the main thread may set handlers
+        return
+
+    def stop(signum, frame):
+        for number in previous:
+            signal.signal(number, signal.SIG_IGN)
+        raise Stopped(signum)
+
+    previous = {number: signal.getsignal(number) for number in STOP_SIGNALS
+                if signal.getsignal(number) is not signal.SIG_IGN}
+    for number in previous:
+        signal.signal(number, stop)
+    try:
+        yield
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
 
 
 def run(video_path, output, model, provider, height, multi_scale, output_format, render,
@@ -70,11 +122,14 @@ def run(video_path, output, model, provider, height, multi_scale, output_format,
     from staf_deploy.render import OverlayWriter
     from staf_deploy.tracks import TrackerOptions
     from staf_deploy.video import VideoError, open_video
-    from staf_deploy.writers import check_writable, make_writer
+    from staf_deploy.writers import check_distinct, check_writable, make_writer
+    from staf_models import DEFAULT_MODEL
 
     check_writable(output, directory=output_format == "openpose")
     if render is not None:
         check_writable(render)
+    check_distinct([("-o", output)] + ([("--render", render)] if render is not None else []),
+                   [("the input video", video_path), ("the model", model or DEFAULT_MODEL)])
     source = open_video(video_path)
     options = TrackerOptions()
     if occlusion_memory is not None:
@@ -84,14 +139,17 @@ def run(video_path, output, model, provider, height, multi_scale, output_format,
 
     card = tracker.card
     model_info = {"name": card["name"], "type": card["model_type"], "topology": card["topology"]}
-    writer = make_writer(output_format, output, source.info(), model_info, card["skeleton"])
-    overlay = OverlayWriter(render, source.fps or 25.0, source.width, source.height,
-                            card["skeleton"]) if render is not None else None
     remaining = max(source.frame_count - start, 0) or None
     total = min(filter(None, (remaining, max_frames)), default=None)
     people_per_frame, tracks, frames_done = [], set(), 0
     started = time.perf_counter()
-    with writer, (overlay or contextlib.nullcontext()):
+    with contextlib.ExitStack() as outputs:
+        # Each output is in the stack as soon as it exists, so a later failure discards it.
+        writer = outputs.enter_context(
+            make_writer(output_format, output, source.info(), model_info, card["skeleton"]))
+        overlay = outputs.enter_context(
+            OverlayWriter(render, source.fps or 25.0, source.width, source.height,
+                          card["skeleton"])) if render is not None else None
         bar = tqdm(total=total, unit="frame", disable=quiet or not sys.stderr.isatty(),
                    desc=Path(video_path).name, dynamic_ncols=True)
         tracker.reset()
@@ -108,6 +166,9 @@ def run(video_path, output, model, provider, height, multi_scale, output_format,
         bar.close()
         if frames_done == 0:
             raise VideoError(f"{video_path}: no frame could be read from frame {start} on")
+        # All finished before any is put in place: a late failure leaves none of them behind.
+        for finished in filter(None, (writer, overlay)):
+            finished.finish()
     elapsed = time.perf_counter() - started
     return (f"{frames_done} frames, {statistics.mean(people_per_frame):.1f} people per frame, "
             f"{len(tracks)} tracks, {frames_done / elapsed:.1f} fps; wrote {output}"

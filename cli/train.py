@@ -47,7 +47,10 @@ def main(models, weights, data, out_dir, steps, sequences, synthetic, seed, cach
     for model_type, topology in wanted:
         if model_type not in DEFAULT_STEPS or topology not in "ABC":
             raise click.ClickException(f"unknown model {model_type}-{topology}")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    if not out_dir.parent.is_dir():  # as every command: the output's own folder only is made
+        raise click.ClickException(f"cannot write {out_dir}: {out_dir.parent} is not an "
+                                   "existing directory")
+    out_dir.mkdir(exist_ok=True)
     torch.manual_seed(seed)
     base = TrainingConfig(seed=seed)
     if sequences:

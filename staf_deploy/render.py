@@ -1,6 +1,8 @@
 """The --render overlay video: skeletons and track ids drawn over the input frames."""
 
 import colorsys
+import os
+import struct
 
 import cv2
 
@@ -18,10 +20,15 @@ def track_colour(track_id):
 
 
 class OverlayWriter(CommitsOnExit):
-    """Writes frames with each person's skeleton drawn over them to an mp4 (mp4v), atomically."""
+    """Writes frames with each person's skeleton drawn over them to an mp4 (mp4v), atomically.
+
+    cv2.VideoWriter reports no write errors, so finish() reads the video back: one that is cut
+    short or unreadable (a full disk) raises OutputError and is discarded.
+    """
 
     def __init__(self, path, fps, width, height, skeleton):
         self._output = AtomicOutput(path)
+        self._frames = 0
         self._size = (int(width), int(height))
         self._limbs = [tuple(limb) for limb in skeleton["limbs"]]
         self._keypoint_count = len(skeleton["keypoints"])
@@ -30,12 +37,11 @@ class OverlayWriter(CommitsOnExit):
             self._output.temp_path, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), self._size)
         if not self._writer.isOpened():
             self._output.discard()
-            raise OutputError(f"cannot write {self._output.path}: OpenCV cannot open an mp4v video "
-                              f"writer at {fps} fps, {width}x{height}")
-        self._open = True
+            raise OutputError(f"cannot write {self._output.shown}: OpenCV cannot open an mp4v "
+                              f"video writer at {fps} fps, {width}x{height}")
 
     def write(self, frame_bgr, frame_result):
-        if not self._open:
+        if self._state != "open":
             raise ValueError("write() on a closed OverlayWriter")
         height, width = frame_bgr.shape[:2]
         # cv2.VideoWriter silently drops frames of the wrong size.
@@ -45,6 +51,7 @@ class OverlayWriter(CommitsOnExit):
         for person in frame_result.people:
             self._draw_person(canvas, person)
         self._writer.write(canvas)
+        self._frames += 1
 
     def _draw_person(self, canvas, person):
         keypoints = person.keypoints
@@ -73,14 +80,45 @@ class OverlayWriter(CommitsOnExit):
         for ink, weight in (((0, 0, 0), self._thickness + 2), (colour, self._thickness)):
             cv2.putText(canvas, text, (left, bottom), cv2.FONT_HERSHEY_SIMPLEX, scale, ink, weight, cv2.LINE_AA)
 
-    def close(self):
-        if self._open:
-            self._open = False
-            self._writer.release()
-            self._output.commit()
+    def _finish(self):
+        self._writer.release()
+        with self._output.writing():
+            complete = _complete_mp4(self._output.temp_path)
+        written = _frame_count(self._output.temp_path) if complete else 0
+        if not complete or written != self._frames:
+            problem = f"has {written} of its {self._frames} frames" if complete else "is unreadable"
+            raise OutputError(f"cannot write {self._output.shown}: the video written {problem} "
+                              "(is the disk full?)")
 
-    def abort(self):
-        if self._open:
-            self._open = False
-            self._writer.release()
-            self._output.discard()
+    def _release(self):
+        self._writer.release()
+
+
+def _complete_mp4(path):
+    """Whether the file is a sequence of whole MP4 boxes that includes the index ("moov").
+
+    Checked before OpenCV opens it, so that a truncated file fails quietly, not with FFmpeg's
+    "moov atom not found" on stderr.
+    """
+    size, position, boxes = os.path.getsize(path), 0, set()
+    with open(path, "rb") as file:
+        while position + 8 <= size:
+            file.seek(position)
+            length, kind = struct.unpack(">I4s", file.read(8))
+            if length == 1:  # a 64-bit size follows the type
+                length = struct.unpack(">Q", file.read(8))[0]
+            elif length == 0:  # the box runs to the end of the file
+                length = size - position
+            if length < 8:
+                return False
+            boxes.add(kind)
+            position += length
+    return position == size and b"moov" in boxes
+
+
+def _frame_count(path):
+    capture = cv2.VideoCapture(path)
+    try:
+        return int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) if capture.isOpened() else 0
+    finally:
+        capture.release()

@@ -6,16 +6,19 @@ input `image` uint8 [1, H, W, 3] BGR with H, W multiples of the stride; outputs 
 same shape that is fed back on the next frame. All-zero state starts a video (or a new shot).
 """
 
-import json
+import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-CARD_KEY = "staf_card"
-CARD_FORMAT = "staf-step/1"
-FIELD_NAMES = ("heatmaps", "pafs", "tafs")
+from .card import CARD_FORMAT, CARD_KEY, FIELD_NAMES, CardError, check_outputs, read_card  # noqa: F401
+
+# The network input has at most the pixels of a height x (MAX_INPUT_ASPECT * height) input:
+# a frame 50 times wider than tall must not become a gigabyte input at the requested height.
+MAX_INPUT_ASPECT = 3
 PROVIDERS = {"cpu": ["CPUExecutionProvider"],
              "cuda": ["CUDAExecutionProvider", "CPUExecutionProvider"]}
 
@@ -56,24 +59,12 @@ def open_session(path, providers=("CPUExecutionProvider",), options=None):
 
 
 def validate_card(path, session):
-    metadata = session.get_modelmeta().custom_metadata_map
-    if CARD_KEY not in metadata:
-        raise ModelError(f"{path}: not a STAF step graph (no '{CARD_KEY}' model card in its "
-                         "metadata; make one with staf-export)")
-    card = json.loads(metadata[CARD_KEY])
-    if card.get("format") != CARD_FORMAT:
-        raise ModelError(f"{path}: model card format {card.get('format')!r}, expected "
-                         f"{CARD_FORMAT!r}")
-    inputs = {i.name: i for i in session.get_inputs()}
-    outputs = {o.name: o for o in session.get_outputs()}
-    missing = [n for n in ("image",) if n not in inputs] + \
-              [n for n in FIELD_NAMES if n not in outputs]
-    for state in card["state"]:
-        if state["input"] not in inputs or state["output"] not in outputs:
-            missing.append(f"{state['input']}->{state['output']}")
-    if missing:
-        raise ModelError(f"{path}: not a STAF step graph (missing {', '.join(missing)})")
-    return card
+    try:
+        return read_card(session.get_modelmeta().custom_metadata_map,
+                         [i.name for i in session.get_inputs()],
+                         [o.name for o in session.get_outputs()])
+    except CardError as error:
+        raise ModelError(f"{path}: {error}") from None
 
 
 def choose_providers(provider):
@@ -91,11 +82,18 @@ def choose_providers(provider):
 
 
 def network_input_size(frame_height, frame_width, height, stride):
-    """Resize to `height` keeping the aspect ratio, then pad right and bottom to the stride."""
+    """Resize to `height` keeping the aspect ratio, then pad right and bottom to the stride.
+
+    A frame wider than MAX_INPUT_ASPECT:1 is shrunk further, to the pixel count of a
+    height x MAX_INPUT_ASPECT * height input.
+    """
     scale = height / frame_height
-    width = max(1, round(frame_width * scale))
-    padded = (-(-height // stride) * stride, -(-width // stride) * stride)
-    return scale, (height, width), padded
+    budget = MAX_INPUT_ASPECT * height * height
+    if frame_height * frame_width * scale * scale > budget:
+        scale = math.sqrt(budget / (frame_height * frame_width))
+    size = (max(1, round(frame_height * scale)), max(1, round(frame_width * scale)))
+    padded = (-(-size[0] // stride) * stride, -(-size[1] // stride) * stride)
+    return scale, size, padded
 
 
 class NetworkStep:
@@ -111,6 +109,7 @@ class NetworkStep:
         self.providers = choose_providers(provider)
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
+        self.model_path = model_path
         self.session, self.card = open_session(model_path, self.providers, options)
         self.device = "cuda" if self.session.get_providers()[0] == "CUDAExecutionProvider" \
             else "cpu"
@@ -144,7 +143,12 @@ class NetworkStep:
                                       if scale < 1 else cv2.INTER_CUBIC)
         grid = (ph // self.stride, pw // self.stride)
         state = self.states[index]
-        if state is None or state[0].shape()[-2:] != list(grid):
+        first = state is None or state[0].shape()[-2:] != list(grid)
+        if first and index == 0 and h < height:
+            warnings.warn(f"a {frame_bgr.shape[1]}x{frame_bgr.shape[0]} frame is wider than "
+                          f"{MAX_INPUT_ASPECT}:1: the network input is {h}x{w}, not {height} "
+                          f"high, to cost no more than a {height}x{MAX_INPUT_ASPECT * height} one")
+        if first:
             state = [ort.OrtValue.ortvalue_from_numpy(zeros, self.device, 0)
                      for zeros in zero_state(self.card, grid)]
         binding = self.session.io_binding()
@@ -155,18 +159,26 @@ class NetworkStep:
             binding.bind_output(name, "cpu")
         for spec in self.card["state"]:
             binding.bind_output(spec["output"], self.device)  # stays on the device under CUDA
-        self.session.run_with_iobinding(binding)
+        try:
+            self.session.run_with_iobinding(binding)
+        except Exception as error:  # onnxruntime's own error types (out of memory among them)
+            raise ModelError(f"{self.model_path}: the network step failed at input {ph}x{pw}: "
+                             f"{str(error).splitlines()[0][:200]}") from None
         outputs = binding.get_outputs()
+        if first:
+            try:
+                check_outputs(self.card, [value.shape() for value in outputs], grid)
+            except CardError as error:
+                raise ModelError(f"{self.model_path}: {error}") from None
         self.states[index] = outputs[len(FIELD_NAMES):]
         fields = [outputs[i].numpy()[0] for i in range(len(FIELD_NAMES))]
         valid = (-(-h // self.stride), -(-w // self.stride))
         return fields, scale, valid
 
 
-
 def zero_state(card, grid):
     """The all-zero state of a first frame, one array per card["state"] entry, for a grid."""
-    sizes = {"H/8": grid[0], "W/8": grid[1]}
+    sizes = {f"H/{card['stride']}": grid[0], f"W/{card['stride']}": grid[1]}
     return [np.zeros([sizes.get(dim, dim) for dim in spec["shape"]], dtype=np.float32)
             for spec in card["state"]]
 

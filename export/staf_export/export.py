@@ -12,6 +12,7 @@ import torch
 
 from staf_deploy.skeletons import SKELETONS
 from staf_deploy.step import CARD_FORMAT, CARD_KEY
+from staf_deploy.writers import AtomicOutput
 from .network import STRIDE, StafStep
 from .weights import load_pretrained
 
@@ -113,8 +114,6 @@ def export_step(step, path, card, example_height=DEFAULT_HEIGHT, example_width=4
                "state": tuple([grid] * (len(names) - 1) + [None])}
     input_names = ["image"] + [f"state_{n}" for n in names]
     output_names = ["heatmaps", "pafs", "tafs"] + [f"next_state_{n}" for n in names]
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     # The exporter narrates every pass on stdout and warns about torchvision; keep it quiet.
     logging.getLogger("torch.onnx").setLevel(logging.ERROR)
     with torch.no_grad(), warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
@@ -132,10 +131,9 @@ def export_step(step, path, card, example_height=DEFAULT_HEIGHT, example_width=4
     entry.key, entry.value = CARD_KEY, json.dumps(card)
     model.producer_name = "staf-export"
     onnx.checker.check_model(model)
-    temporary = path.with_name(path.name + ".partial")
-    onnx.save(model, temporary)
-    temporary.replace(path)
-    return path
+    with AtomicOutput(path) as temporary:
+        onnx.save(model, temporary)
+    return Path(path)
 
 
 def compute_first_frame_path_only_on_first_frames(model):

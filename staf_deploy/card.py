@@ -1,0 +1,148 @@
+"""The model card: what a STAF step graph says about itself, checked in this one place.
+
+staf-export writes the card as JSON into the ONNX metadata under CARD_KEY. The runtime reads
+nothing about a model from anywhere else, so every key it uses is checked here before the first
+frame, and the graph's actual outputs are checked against the card on the first frame.
+"""
+
+import json
+
+CARD_KEY = "staf_card"
+CARD_FORMAT = "staf-step/1"
+FIELD_NAMES = ("heatmaps", "pafs", "tafs")
+POSETRACK18_SLOTS = 17
+
+
+class CardError(ValueError):
+    """The model card is missing, malformed, or does not match the graph (one line)."""
+
+
+def read_card(metadata, input_names, output_names):
+    """The checked card from an ONNX model's custom metadata map and its tensor names."""
+    if CARD_KEY not in metadata:
+        raise CardError(f"not a STAF step graph (no '{CARD_KEY}' model card in its metadata; "
+                        "make one with staf-export)")
+    try:
+        card = json.loads(metadata[CARD_KEY])
+    except (ValueError, RecursionError) as error:
+        raise CardError(f"its model card is not JSON ({str(error)[:100]})") from None
+    if not isinstance(card, dict):
+        raise CardError(f"its model card is a JSON {type(card).__name__}, not an object")
+    if card.get("format") != CARD_FORMAT:
+        raise CardError(f"model card format {card.get('format')!r}, expected {CARD_FORMAT!r}")
+    check_card(card)
+    missing = [name for name in ("image",) if name not in input_names]
+    missing += [name for name in FIELD_NAMES if name not in output_names]
+    missing += [f"{spec['input']}->{spec['output']}" for spec in card["state"]
+                if spec["input"] not in input_names or spec["output"] not in output_names]
+    if missing:
+        raise CardError(f"not a STAF step graph (missing {', '.join(missing)})")
+    return card
+
+
+def check_card(card):
+    """Raise CardError unless `card` has every key the runtime reads, with consistent values."""
+    for key in ("name", "model_type", "topology"):
+        _expect(isinstance(card.get(key), str), f"'{key}' must be a string")
+    stride = card.get("stride")
+    _expect(_is_count(stride), "'stride' must be a positive integer")
+    _expect(_is_count(card.get("default_height")), "'default_height' must be a positive integer")
+
+    skeleton = _object(card, "skeleton")
+    keypoints = _list(skeleton, "keypoints", "skeleton")
+    _expect(keypoints and all(isinstance(k, str) for k in keypoints),
+            "'skeleton.keypoints' must be a non-empty list of names")
+    count = len(keypoints)
+    limbs = _pairs(skeleton, "limbs", range(count), "skeleton")
+    paf_channels = _pairs(skeleton, "paf_channels", None, "skeleton")
+    _expect(len(paf_channels) == len(limbs), "'skeleton.paf_channels' must have one pair per limb")
+    posetrack = _list(skeleton, "posetrack18_map", "skeleton")
+    _expect(len(posetrack) == POSETRACK18_SLOTS and all(_is_int(k) and -1 <= k < count
+                                                        for k in posetrack),
+            f"'skeleton.posetrack18_map' must be {POSETRACK18_SLOTS} keypoint numbers or -1")
+    taf_links = _pairs(card, "taf_links", range(count))
+
+    grid = (f"H/{stride}", f"W/{stride}")
+    outputs = _object(card, "outputs")
+    channels = {}
+    for name in FIELD_NAMES:
+        shape = outputs.get(name)
+        _expect(isinstance(shape, list) and len(shape) == 4 and shape[0] == 1
+                and _is_count(shape[1]) and tuple(shape[2:]) == grid,
+                f"'outputs.{name}' must be [1, channels, \"{grid[0]}\", \"{grid[1]}\"]")
+        channels[name] = shape[1]
+    _expect(channels["heatmaps"] >= count,
+            f"{channels['heatmaps']} heatmap channels for {count} keypoints")
+    _expect(all(0 <= c < channels["pafs"] for pair in paf_channels for c in pair),
+            f"'skeleton.paf_channels' must lie in the {channels['pafs']} PAF channels")
+    _expect(channels["tafs"] == 2 * len(taf_links),
+            f"{channels['tafs']} TAF channels for {len(taf_links)} TAF links (2 each)")
+
+    state = _list(card, "state")
+    _expect(state, "'state' must list the recurrent state (a STAF step is recurrent)")
+    for number, spec in enumerate(state):
+        where = f"'state[{number}]'"
+        _expect(isinstance(spec, dict), f"{where} must be an object")
+        for key in ("input", "output"):
+            _expect(isinstance(spec.get(key), str), f"{where}.{key} must be a tensor name")
+        shape = spec.get("shape")
+        _expect(isinstance(shape, list) and shape and all(_is_count(d) or d in grid for d in shape),
+                f"{where}.shape must list positive sizes or \"{grid[0]}\", \"{grid[1]}\"")
+        _expect(spec.get("dtype") == "float32", f"{where}.dtype must be \"float32\"")
+    for key in ("input", "output"):
+        names = [spec[key] for spec in state]
+        _expect(len(set(names)) == len(names), f"two 'state' entries share an {key}")
+
+
+def check_outputs(card, shapes, grid):
+    """Raise CardError unless the shapes the graph gave on a (rows, columns) grid, for the
+    fields and then each state output in the card's order, are those the card promises."""
+    sizes = {f"H/{card['stride']}": grid[0], f"W/{card['stride']}": grid[1]}
+    promised = [(name, card["outputs"][name]) for name in FIELD_NAMES]
+    promised += [(spec["output"], spec["shape"]) for spec in card["state"]]
+    for (name, shape), actual in zip(promised, shapes):
+        expected, actual = [sizes.get(d, d) for d in shape], list(actual)
+        if actual != expected:
+            raise CardError(f"its output {name} is {_dims(actual)} where its model card says "
+                            f"{_dims(expected)}")
+
+
+def _dims(shape):
+    return "x".join(str(d) for d in shape)
+
+
+def _expect(condition, problem):
+    if not condition:
+        raise CardError(f"bad model card: {problem}")
+
+
+def _object(parent, key):
+    value = parent.get(key)
+    _expect(isinstance(value, dict), f"'{key}' must be an object")
+    return value
+
+
+def _list(parent, key, within=None):
+    value = parent.get(key)
+    _expect(isinstance(value, list), f"'{within + '.' if within else ''}{key}' must be a list")
+    return value
+
+
+def _pairs(parent, key, allowed, within=None):
+    """A list of [a, b] integer pairs, each in `allowed` (a range) when it is given."""
+    pairs = _list(parent, key, within)
+    _expect(all(isinstance(p, list) and len(p) == 2 and all(_is_int(v) and v >= 0 and
+                                                            (allowed is None or v in allowed)
+                                                            for v in p) for p in pairs),
+            f"'{within + '.' if within else ''}{key}' must be [a, b] pairs of "
+            + (f"keypoint numbers below {len(allowed)}" if allowed is not None else
+               "non-negative integers"))
+    return pairs
+
+
+def _is_int(value):
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_count(value):
+    return _is_int(value) and value > 0

@@ -22,8 +22,15 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
               help="Where to write the tracks (a directory for --format openpose).")
 @click.option("--model", type=click.Path(path_type=Path), default=None,
               help="STAF step graph (.onnx). Default: the shipped Model II-B.")
-@click.option("--provider", type=click.Choice(["auto", "cpu", "cuda"]), default="auto",
-              show_default=True, help="onnxruntime execution provider.")
+@click.option("--provider", type=click.Choice(["auto", "cpu", "openvino", "cuda"]),
+              default="auto", show_default=True,
+              help="onnxruntime execution provider. auto: CUDA where installed, else the fastest "
+              "of OpenVINO and onnxruntime's CPU provider that passed the model card's accuracy "
+              "check.")
+@click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "int8"]), default="auto",
+              show_default=True,
+              help="Network arithmetic. bf16 runs on OpenVINO on CPUs with bf16 support; auto: the "
+              "fastest precision that passed the model card's accuracy check (else fp32).")
 @click.option("--height", type=click.IntRange(64, 2048), default=None,
               help="Network input height in pixels (default: the model card's, 368).")
 @click.option("--multi-scale", is_flag=True,
@@ -42,26 +49,28 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
 @click.option("--no-shot-detection", is_flag=True,
               help="Never reset the recurrent state and tracks at a detected shot change.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def main(video, output, model, provider, height, multi_scale, output_format, render, start,
-         max_frames, occlusion_memory, no_shot_detection, quiet):
+def main(video, output, model, provider, precision, height, multi_scale, output_format, render,
+         start, max_frames, occlusion_memory, no_shot_detection, quiet):
     """Track the 2D pose of everyone in VIDEO and write the tracks to OUTPUT."""
     warnings.showwarning = _one_line_warnings
+    from staf_deploy.engines import EngineError
     from staf_deploy.step import ModelError
     from staf_deploy.video import VideoError
     from staf_deploy.writers import OutputError
 
     try:
-        summary = run(video, output, model, provider, height, multi_scale, output_format,
-                      render, start, max_frames, occlusion_memory, no_shot_detection, quiet)
-    except (ModelError, VideoError, OutputError) as error:
+        summary = run(video, output, model, provider, precision, height, multi_scale,
+                      output_format, render, start, max_frames, occlusion_memory,
+                      no_shot_detection, quiet)
+    except (ModelError, EngineError, VideoError, OutputError) as error:
         raise click.ClickException(str(error)) from None
     except KeyboardInterrupt:
         raise click.ClickException("interrupted; no output written") from None
     click.echo(summary, err=True)
 
 
-def run(video_path, output, model, provider, height, multi_scale, output_format, render,
-        start, max_frames, occlusion_memory, no_shot_detection, quiet):
+def run(video_path, output, model, provider, precision, height, multi_scale, output_format,
+        render, start, max_frames, occlusion_memory, no_shot_detection, quiet):
     from dataclasses import replace
 
     from tqdm import tqdm
@@ -79,8 +88,9 @@ def run(video_path, output, model, provider, height, multi_scale, output_format,
     options = TrackerOptions()
     if occlusion_memory is not None:
         options = replace(options, max_missing=occlusion_memory)
-    tracker = Tracker(model, provider=provider, height=height, multi_scale=multi_scale,
-                      options=options, detect_shots=not no_shot_detection)
+    tracker = Tracker(model, provider=provider, precision=precision, height=height,
+                      multi_scale=multi_scale, options=options,
+                      detect_shots=not no_shot_detection)
 
     card = tracker.card
     model_info = {"name": card["name"], "type": card["model_type"], "topology": card["topology"]}
@@ -110,7 +120,8 @@ def run(video_path, output, model, provider, height, multi_scale, output_format,
             raise VideoError(f"{video_path}: no frame could be read from frame {start} on")
     elapsed = time.perf_counter() - started
     return (f"{frames_done} frames, {statistics.mean(people_per_frame):.1f} people per frame, "
-            f"{len(tracks)} tracks, {frames_done / elapsed:.1f} fps; wrote {output}"
+            f"{len(tracks)} tracks, {frames_done / elapsed:.1f} fps on {tracker.network.engine}; "
+            f"wrote {output}"
             + (f" and {render}" if render is not None else ""))
 
 

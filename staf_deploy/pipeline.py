@@ -20,17 +20,19 @@ class Tracker:
     """Tracks everyone's pose through a video with one STAF step model.
 
     model: path of a STAF step graph (default: the shipped Model II-B).
+    provider, precision: the engine (staf_deploy.engines); "auto" takes the fastest one that
+    passed its accuracy check in the model card and is installed here.
     height: network input height (default: the model card's); multi_scale also runs 2x and
     0.5x that height and averages the fields (the paper's MS: 736, 368, 184).
     detect_shots: reset the recurrent state and the tracklets at a detected shot change.
     """
 
-    def __init__(self, model=None, provider="auto", height=None, multi_scale=False,
-                 options=None, detect_shots=True, threads=0):
+    def __init__(self, model=None, provider="auto", precision="auto", height=None,
+                 multi_scale=False, options=None, detect_shots=True, threads=0):
         if model is None:
             from staf_models import DEFAULT_MODEL
             model = DEFAULT_MODEL
-        self.network = NetworkStep(model, provider=provider, height=height,
+        self.network = NetworkStep(model, provider=provider, precision=precision, height=height,
                                    multi_scale=multi_scale, threads=threads)
         self.card = self.network.card
         self.options = replace(options or TrackerOptions(), stride=self.card["stride"])

@@ -13,11 +13,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .engines import Engine, choose_engine, session_arguments
+
 CARD_KEY = "staf_card"
 CARD_FORMAT = "staf-step/1"
 FIELD_NAMES = ("heatmaps", "pafs", "tafs")
-PROVIDERS = {"cpu": ["CPUExecutionProvider"],
-             "cuda": ["CUDAExecutionProvider", "CPUExecutionProvider"]}
+CPU_FP32 = Engine("cpu", "fp32")
 
 
 class ModelError(Exception):
@@ -49,10 +50,16 @@ def open_session(path, providers=("CPUExecutionProvider",), options=None):
     if not path.is_file():
         raise ModelError(f"{path}: no such model file")
     try:
-        session = ort.InferenceSession(str(path), options, providers=list(providers))
+        session = ort.InferenceSession(str(path), options,
+                                       providers=list(providers) if providers else None)
     except Exception as error:  # onnxruntime raises several unrelated types for bad files
         raise ModelError(f"{path}: not an ONNX model ({str(error).splitlines()[0][:120]})")
     return session, validate_card(path, session)
+
+
+def open_engine_session(path, engine, threads=0):
+    with session_arguments(engine, threads) as (options, providers):
+        return open_session(path, providers, options)
 
 
 def validate_card(path, session):
@@ -76,20 +83,6 @@ def validate_card(path, session):
     return card
 
 
-def choose_providers(provider):
-    import onnxruntime as ort
-
-    available = ort.get_available_providers()
-    if provider == "auto":
-        provider = "cuda" if "CUDAExecutionProvider" in available else "cpu"
-    if provider not in PROVIDERS:
-        raise ModelError(f"unknown provider {provider!r}; expected auto, cpu or cuda")
-    if PROVIDERS[provider][0] not in available:
-        raise ModelError(f"provider {provider!r} is not available in this onnxruntime "
-                         f"(available: {', '.join(available)}); install onnxruntime-gpu for cuda")
-    return PROVIDERS[provider]
-
-
 def network_input_size(frame_height, frame_width, height, stride):
     """Resize to `height` keeping the aspect ratio, then pad right and bottom to the stride."""
     scale = height / frame_height
@@ -105,15 +98,14 @@ class NetworkStep:
     state, and its fields are resized to the first scale's grid and averaged.
     """
 
-    def __init__(self, model_path, provider="auto", height=None, multi_scale=False, threads=0):
-        import onnxruntime as ort
-
-        self.providers = choose_providers(provider)
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = threads
-        self.session, self.card = open_session(model_path, self.providers, options)
-        self.device = "cuda" if self.session.get_providers()[0] == "CUDAExecutionProvider" \
-            else "cpu"
+    def __init__(self, model_path, provider="auto", precision="auto", height=None,
+                 multi_scale=False, threads=0):
+        self.session, self.card = open_engine_session(model_path, CPU_FP32, threads)
+        self.engine = choose_engine(self.card, provider, precision)
+        if self.engine != CPU_FP32:  # the card is read; run on the chosen engine instead
+            self.session = None
+            self.session, _ = open_engine_session(model_path, self.engine, threads)
+        self.device = "cuda" if self.engine.provider == "cuda" else "cpu"
         self.stride = self.card["stride"]
         base = height or self.card["default_height"]
         self.heights = [2 * base, base, base // 2] if multi_scale else [base]

@@ -1,0 +1,155 @@
+"""Which onnxruntime execution provider runs a step graph, and at which precision.
+
+cpu is onnxruntime's own CPU provider (fp32). openvino is Intel's OpenVINO, reached through the
+plugin execution provider `onnxruntime-ep-openvino` (fp32, or bf16 through OpenVINO's precision
+hint on CPUs that have it). cuda is onnxruntime-gpu's CUDA provider (fp32).
+
+`auto` decides from the model card's engine record (written by bench/precision_check.py): the
+fastest provider and precision that passed their accuracy check for that model, where they are
+available here; CUDA first where it is installed; onnxruntime's CPU provider in fp32 otherwise.
+"""
+
+import json
+import os
+import tempfile
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+PROVIDERS = ("auto", "cpu", "openvino", "cuda")
+PRECISIONS = ("auto", "fp32", "bf16", "int8")
+OPENVINO_EP = "OpenVINOExecutionProvider"
+OPENVINO_PRECISION_HINTS = {"fp32": "f32", "bf16": "bf16"}
+INSTALL_OPENVINO = "pip install onnxruntime-ep-openvino (x86-64 Linux or Windows)"
+
+
+class EngineError(Exception):
+    """The asked-for provider or precision cannot run here (one line, meant for users)."""
+
+
+@dataclass(frozen=True)
+class Engine:
+    provider: str  # cpu, openvino or cuda
+    precision: str  # fp32 or bf16
+
+    def __str__(self):
+        return f"{self.provider} {self.precision}"
+
+
+_openvino_device = []  # the registered plugin's CPU device, looked up once per process
+
+
+def openvino_device():
+    """The OpenVINO CPU device of the plugin execution provider, or None where not installed."""
+    if not _openvino_device:
+        _openvino_device.append(_register_openvino())
+    return _openvino_device[0]
+
+
+def _register_openvino():
+    import onnxruntime as ort
+
+    try:
+        import onnxruntime_ep_openvino
+    except ImportError:
+        return None
+    if not hasattr(ort, "register_execution_provider_library"):
+        return None  # onnxruntime older than 1.23 cannot load plugin providers
+    try:
+        ort.register_execution_provider_library(OPENVINO_EP,
+                                                onnxruntime_ep_openvino.get_library_path())
+    except Exception:  # a plugin built for another onnxruntime: treat as not installed
+        return None
+    return next((device for device in ort.get_ep_devices()
+                 if device.ep_name == OPENVINO_EP and device.ep_metadata.get("ov_device") == "CPU"),
+                None)
+
+
+def supported_precisions(provider):
+    """Precisions the provider can run here (int8 would need int8 step graphs; none ship)."""
+    if provider != "openvino":
+        return ("fp32",)
+    capabilities = openvino_device().ep_metadata.get("OPTIMIZATION_CAPABILITIES", "").split()
+    return ("fp32", "bf16") if "BF16" in capabilities else ("fp32",)
+
+
+def available_providers():
+    import onnxruntime as ort
+
+    available = ["cpu"]
+    if openvino_device() is not None:
+        available.append("openvino")
+    if "CUDAExecutionProvider" in ort.get_available_providers():
+        available.append("cuda")
+    return available
+
+
+def engine_record(card):
+    """The card's accuracy-checked engines: rows of provider, precision, passed, step_ms."""
+    return (card.get("measured") or {}).get("engines", {}).get("rows", [])
+
+
+def choose_engine(card, provider="auto", precision="auto"):
+    """The Engine for this model card and request; EngineError when it cannot run here."""
+    if provider not in PROVIDERS:
+        raise EngineError(f"unknown provider {provider!r}; expected {', '.join(PROVIDERS)}")
+    if precision not in PRECISIONS:
+        raise EngineError(f"unknown precision {precision!r}; expected {', '.join(PRECISIONS)}")
+    available = available_providers()
+    passed = [row for row in engine_record(card) if row["passed"]
+              and row["provider"] in available and row["precision"] in
+              supported_precisions(row["provider"])]
+    if provider == "auto":
+        provider = _auto_provider(available, passed, precision)
+    if provider not in available:
+        hint = INSTALL_OPENVINO if provider == "openvino" else "pip install onnxruntime-gpu"
+        raise EngineError(f"provider {provider!r} is not installed here; {hint}")
+    if precision == "auto":
+        candidates = sorted((row for row in passed if row["provider"] == provider),
+                            key=lambda row: row["step_ms"])
+        precision = candidates[0]["precision"] if candidates else "fp32"
+    if precision not in supported_precisions(provider):
+        why = "no int8 step graph ships for this model" if precision == "int8" else \
+            "this CPU has no bf16 support" if provider == "openvino" else \
+            "it runs fp32 only; bf16 needs --provider openvino" if provider == "cpu" else \
+            "it runs fp32 only"
+        raise EngineError(f"precision {precision} is not available on {provider} ({why}); "
+                          f"available: {', '.join(supported_precisions(provider))}")
+    return Engine(provider, precision)
+
+
+def _auto_provider(available, passed, precision):
+    if "cuda" in available:
+        return "cuda"
+    if precision not in ("auto", "fp32"):
+        return "openvino" if "openvino" in available else "cpu"
+    rows = [row for row in passed if precision == "auto" or row["precision"] == precision]
+    fastest = min(rows, key=lambda row: row["step_ms"], default=None)
+    return fastest["provider"] if fastest is not None else "cpu"
+
+
+@contextmanager
+def session_arguments(engine, threads=0):
+    """(SessionOptions, providers) for onnxruntime.InferenceSession on this engine.
+
+    OpenVINO takes its settings from a JSON file (`load_config`), read when the session is
+    created; the file lives until the `with` block ends."""
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    if engine.provider != "openvino":
+        yield options, ["CUDAExecutionProvider", "CPUExecutionProvider"] \
+            if engine.provider == "cuda" else ["CPUExecutionProvider"]
+        return
+    settings = {"INFERENCE_PRECISION_HINT": OPENVINO_PRECISION_HINTS[engine.precision],
+                "PERFORMANCE_HINT": "LATENCY"}
+    if threads:
+        settings["INFERENCE_NUM_THREADS"] = str(threads)
+    handle, config_path = tempfile.mkstemp(prefix="staf-openvino-", suffix=".json")
+    try:
+        with os.fdopen(handle, "w") as config:
+            json.dump({"CPU": settings}, config)
+        options.add_provider_for_devices([openvino_device()], {"load_config": config_path})
+        yield options, None
+    finally:
+        os.unlink(config_path)

@@ -128,6 +128,11 @@ def main():
         args.json.write_text(json.dumps(rows, indent=2))
 
 
+def read_card(path):
+    model = onnx.load(str(path))
+    return json.loads(next(p for p in model.metadata_props if p.key == CARD_KEY).value)
+
+
 def record(path, key, figures):
     """Store `figures` in the model card of the ONNX file at `path`, under measured[key]."""
     model = onnx.load(str(path))

@@ -84,7 +84,8 @@ def available_providers():
 
 
 def engine_record(card):
-    """The card's accuracy-checked engines: rows of provider, precision, passed, step_ms."""
+    """The card's accuracy-checked engines: rows of provider, precision, passed (its accuracy
+    check, bench/precision_check.py) and step_ms (median at 368 x 496, bench/engines.py)."""
     return (card.get("measured") or {}).get("engines", {}).get("rows", [])
 
 
@@ -95,9 +96,9 @@ def choose_engine(card, provider="auto", precision="auto"):
     if precision not in PRECISIONS:
         raise EngineError(f"unknown precision {precision!r}; expected {', '.join(PRECISIONS)}")
     available = available_providers()
-    passed = [row for row in engine_record(card) if row["passed"]
-              and row["provider"] in available and row["precision"] in
-              supported_precisions(row["provider"])]
+    passed = [row for row in engine_record(card) if row.get("passed") and "step_ms" in row
+              and row["provider"] in available
+              and row["precision"] in supported_precisions(row["provider"])]
     if provider == "auto":
         provider = _auto_provider(available, passed, precision)
     if provider not in available:

@@ -13,12 +13,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .engines import Engine, choose_engine, session_arguments
+from .engines import choose_engine, session_arguments
+from .onnx_metadata import NotProtobuf, read_metadata
 
 CARD_KEY = "staf_card"
 CARD_FORMAT = "staf-step/1"
 FIELD_NAMES = ("heatmaps", "pafs", "tafs")
-CPU_FP32 = Engine("cpu", "fp32")
 
 
 class ModelError(Exception):
@@ -55,6 +55,16 @@ def open_session(path, providers=("CPUExecutionProvider",), options=None):
     except Exception as error:  # onnxruntime raises several unrelated types for bad files
         raise ModelError(f"{path}: not an ONNX model ({str(error).splitlines()[0][:120]})")
     return session, validate_card(path, session)
+
+
+def card_before_session(path):
+    """The card as the file's bytes give it, to choose the engine before any session exists;
+    {} where it cannot be read (open_session then says why in one line)."""
+    try:
+        card = json.loads(read_metadata(path)[CARD_KEY])
+    except (OSError, NotProtobuf, KeyError, UnicodeDecodeError, ValueError):
+        return {}
+    return card if isinstance(card, dict) else {}
 
 
 def open_engine_session(path, engine, threads=0):
@@ -100,11 +110,8 @@ class NetworkStep:
 
     def __init__(self, model_path, provider="auto", precision="auto", height=None,
                  multi_scale=False, threads=0):
-        self.session, self.card = open_engine_session(model_path, CPU_FP32, threads)
-        self.engine = choose_engine(self.card, provider, precision)
-        if self.engine != CPU_FP32:  # the card is read; run on the chosen engine instead
-            self.session = None
-            self.session, _ = open_engine_session(model_path, self.engine, threads)
+        self.engine = choose_engine(card_before_session(model_path), provider, precision)
+        self.session, self.card = open_engine_session(model_path, self.engine, threads)
         self.device = "cuda" if self.engine.provider == "cuda" else "cpu"
         self.stride = self.card["stride"]
         base = height or self.card["default_height"]

@@ -22,8 +22,20 @@ def read_card(metadata, input_names, output_names):
     if CARD_KEY not in metadata:
         raise CardError(f"not a STAF step graph (no '{CARD_KEY}' model card in its metadata; "
                         "make one with staf-export)")
+    card = parse_card(metadata[CARD_KEY])
+    missing = [name for name in ("image",) if name not in input_names]
+    missing += [name for name in FIELD_NAMES if name not in output_names]
+    missing += [f"{spec['input']}->{spec['output']}" for spec in card["state"]
+                if spec["input"] not in input_names or spec["output"] not in output_names]
+    if missing:
+        raise CardError(f"not a STAF step graph (missing {', '.join(missing)})")
+    return card
+
+
+def parse_card(text):
+    """The card from its JSON text, checked by check_card."""
     try:
-        card = json.loads(metadata[CARD_KEY])
+        card = json.loads(text)
     except (ValueError, RecursionError) as error:
         raise CardError(f"its model card is not JSON ({str(error)[:100]})") from None
     if not isinstance(card, dict):
@@ -31,12 +43,6 @@ def read_card(metadata, input_names, output_names):
     if card.get("format") != CARD_FORMAT:
         raise CardError(f"model card format {card.get('format')!r}, expected {CARD_FORMAT!r}")
     check_card(card)
-    missing = [name for name in ("image",) if name not in input_names]
-    missing += [name for name in FIELD_NAMES if name not in output_names]
-    missing += [f"{spec['input']}->{spec['output']}" for spec in card["state"]
-                if spec["input"] not in input_names or spec["output"] not in output_names]
-    if missing:
-        raise CardError(f"not a STAF step graph (missing {', '.join(missing)})")
     return card
 
 
@@ -92,6 +98,17 @@ def check_card(card):
     for key in ("input", "output"):
         names = [spec[key] for spec in state]
         _expect(len(set(names)) == len(names), f"two 'state' entries share an {key}")
+
+    # Optional: the engines that passed an accuracy check (staf_deploy.engines reads them).
+    measured = card.get("measured", {})
+    _expect(isinstance(measured, dict), "'measured' must be an object")
+    rows = measured.get("engines", {"rows": []})
+    rows = rows.get("rows") if isinstance(rows, dict) else None
+    _expect(isinstance(rows, list) and all(
+        isinstance(row, dict) and isinstance(row.get("provider"), str)
+        and isinstance(row.get("precision"), str)
+        and isinstance(row.get("step_ms", 0), (int, float)) for row in rows),
+        "'measured.engines.rows' must list objects with a provider and a precision")
 
 
 def check_outputs(card, shapes, grid):

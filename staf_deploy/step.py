@@ -14,13 +14,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .card import CARD_FORMAT, CARD_KEY, FIELD_NAMES, CardError, check_outputs, read_card  # noqa: F401
+from .card import CARD_FORMAT, CARD_KEY, FIELD_NAMES, CardError, check_outputs, parse_card, \
+    read_card  # noqa: F401
+from .engines import choose_engine, session_arguments
+from .onnx_metadata import NotProtobuf, read_metadata
 
 # The network input has at most the pixels of a height x (MAX_INPUT_ASPECT * height) input:
 # a frame 50 times wider than tall must not become a gigabyte input at the requested height.
 MAX_INPUT_ASPECT = 3
-PROVIDERS = {"cpu": ["CPUExecutionProvider"],
-             "cuda": ["CUDAExecutionProvider", "CPUExecutionProvider"]}
 
 
 class ModelError(Exception):
@@ -52,10 +53,25 @@ def open_session(path, providers=("CPUExecutionProvider",), options=None):
     if not path.is_file():
         raise ModelError(f"{path}: no such model file")
     try:
-        session = ort.InferenceSession(str(path), options, providers=list(providers))
+        session = ort.InferenceSession(str(path), options,
+                                       providers=list(providers) if providers else None)
     except Exception as error:  # onnxruntime raises several unrelated types for bad files
         raise ModelError(f"{path}: not an ONNX model ({str(error).splitlines()[0][:120]})")
     return session, validate_card(path, session)
+
+
+def card_before_session(path):
+    """The card as the file's bytes give it, to choose the engine before any session exists;
+    {} where it cannot be read (open_session then says why in one line)."""
+    try:
+        return parse_card(read_metadata(path)[CARD_KEY])
+    except (OSError, NotProtobuf, KeyError, UnicodeDecodeError, CardError):
+        return {}
+
+
+def open_engine_session(path, engine, threads=0):
+    with session_arguments(engine, threads) as (options, providers):
+        return open_session(path, providers, options)
 
 
 def validate_card(path, session):
@@ -65,20 +81,6 @@ def validate_card(path, session):
                          [o.name for o in session.get_outputs()])
     except CardError as error:
         raise ModelError(f"{path}: {error}") from None
-
-
-def choose_providers(provider):
-    import onnxruntime as ort
-
-    available = ort.get_available_providers()
-    if provider == "auto":
-        provider = "cuda" if "CUDAExecutionProvider" in available else "cpu"
-    if provider not in PROVIDERS:
-        raise ModelError(f"unknown provider {provider!r}; expected auto, cpu or cuda")
-    if PROVIDERS[provider][0] not in available:
-        raise ModelError(f"provider {provider!r} is not available in this onnxruntime "
-                         f"(available: {', '.join(available)}); install onnxruntime-gpu for cuda")
-    return PROVIDERS[provider]
 
 
 def network_input_size(frame_height, frame_width, height, stride):
@@ -103,16 +105,12 @@ class NetworkStep:
     state, and its fields are resized to the first scale's grid and averaged.
     """
 
-    def __init__(self, model_path, provider="auto", height=None, multi_scale=False, threads=0):
-        import onnxruntime as ort
-
-        self.providers = choose_providers(provider)
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = threads
+    def __init__(self, model_path, provider="auto", precision="auto", height=None,
+                 multi_scale=False, threads=0):
+        self.engine = choose_engine(card_before_session(model_path), provider, precision)
         self.model_path = model_path
-        self.session, self.card = open_session(model_path, self.providers, options)
-        self.device = "cuda" if self.session.get_providers()[0] == "CUDAExecutionProvider" \
-            else "cpu"
+        self.session, self.card = open_engine_session(model_path, self.engine, threads)
+        self.device = "cuda" if self.engine.provider == "cuda" else "cpu"
         self.stride = self.card["stride"]
         base = height or self.card["default_height"]
         self.heights = [2 * base, base, base // 2] if multi_scale else [base]

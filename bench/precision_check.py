@@ -27,7 +27,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 from framerate import Clip, kept_frames, score  # noqa: E402
-from staf_deploy.engines import available_providers, supported_precisions  # noqa: E402
+from staf_deploy.engines import PROVIDERS, installed, supported_precisions  # noqa: E402
 from staf_deploy.pipeline import Tracker  # noqa: E402
 from staf_deploy.step import FIELD_NAMES, NetworkStep  # noqa: E402
 from staf_deploy.video import open_video  # noqa: E402
@@ -43,7 +43,8 @@ REFERENCE = ("cpu", "fp32")
 
 
 def engines():
-    return [(provider, precision) for provider in available_providers() if provider != "cuda"
+    return [(provider, precision) for provider in PROVIDERS[1:]
+            if provider != "cuda" and installed(provider)
             for precision in supported_precisions(provider)]
 
 

@@ -72,15 +72,15 @@ def supported_precisions(provider):
     return ("fp32", "bf16") if "BF16" in capabilities else ("fp32",)
 
 
-def available_providers():
+def installed(provider):
+    """Whether the provider can run here; OpenVINO's plugin is loaded only when asked about."""
+    if provider == "cpu":
+        return True
+    if provider == "openvino":
+        return openvino_device() is not None
     import onnxruntime as ort
 
-    available = ["cpu"]
-    if openvino_device() is not None:
-        available.append("openvino")
-    if "CUDAExecutionProvider" in ort.get_available_providers():
-        available.append("cuda")
-    return available
+    return "CUDAExecutionProvider" in ort.get_available_providers()
 
 
 def engine_record(card):
@@ -95,19 +95,15 @@ def choose_engine(card, provider="auto", precision="auto"):
         raise EngineError(f"unknown provider {provider!r}; expected {', '.join(PROVIDERS)}")
     if precision not in PRECISIONS:
         raise EngineError(f"unknown precision {precision!r}; expected {', '.join(PRECISIONS)}")
-    available = available_providers()
-    passed = [row for row in engine_record(card) if row.get("passed") and "step_ms" in row
-              and row["provider"] in available
-              and row["precision"] in supported_precisions(row["provider"])]
     if provider == "auto":
-        provider = _auto_provider(available, passed, precision)
-    if provider not in available:
+        provider = _auto_provider(card, precision)
+    if not installed(provider):
         hint = INSTALL_OPENVINO if provider == "openvino" else "pip install onnxruntime-gpu"
         raise EngineError(f"provider {provider!r} is not installed here; {hint}")
     if precision == "auto":
-        candidates = sorted((row for row in passed if row["provider"] == provider),
-                            key=lambda row: row["step_ms"])
-        precision = candidates[0]["precision"] if candidates else "fp32"
+        precision = next((row["precision"] for row in _fastest_passed(card)
+                          if row["provider"] == provider
+                          and row["precision"] in supported_precisions(provider)), "fp32")
     if precision not in supported_precisions(provider):
         why = "no int8 step graph ships for this model" if precision == "int8" else \
             "this CPU has no bf16 support" if provider == "openvino" else \
@@ -118,14 +114,21 @@ def choose_engine(card, provider="auto", precision="auto"):
     return Engine(provider, precision)
 
 
-def _auto_provider(available, passed, precision):
-    if "cuda" in available:
+def _fastest_passed(card):
+    rows = [row for row in engine_record(card) if row.get("passed") and "step_ms" in row]
+    return sorted(rows, key=lambda row: row["step_ms"])
+
+
+def _auto_provider(card, precision):
+    if installed("cuda"):
         return "cuda"
-    if precision not in ("auto", "fp32"):
-        return "openvino" if "openvino" in available else "cpu"
-    rows = [row for row in passed if precision == "auto" or row["precision"] == precision]
-    fastest = min(rows, key=lambda row: row["step_ms"], default=None)
-    return fastest["provider"] if fastest is not None else "cpu"
+    for row in _fastest_passed(card):
+        if precision not in ("auto", row["precision"]):
+            continue
+        if row["provider"] == "cpu" or (row["provider"] == "openvino" and installed("openvino")
+                                        and row["precision"] in supported_precisions("openvino")):
+            return row["provider"]
+    return "openvino" if precision == "bf16" and installed("openvino") else "cpu"
 
 
 @contextmanager

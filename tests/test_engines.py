@@ -29,7 +29,7 @@ RECORD = card_with([row("cpu", "fp32", True, 88.0), row("openvino", "fp32", True
 def installed(monkeypatch):
     """Pretend exactly these providers (and OpenVINO precisions) are installed here."""
     def install(providers, openvino_precisions=("fp32", "bf16")):
-        monkeypatch.setattr(engines, "available_providers", lambda: list(providers))
+        monkeypatch.setattr(engines, "installed", lambda provider: provider in providers)
         monkeypatch.setattr(engines, "supported_precisions",
                             lambda p: tuple(openvino_precisions) if p == "openvino" else ("fp32",))
     return install

@@ -1,0 +1,143 @@
+"""Speed and memory of each model x engine x precision, side by side in one run.
+
+For every model and every engine (provider, precision) available here:
+- step ms: `session.run` alone at 368 x 496 and 368 x 656, recurrent state fed back, frames of
+  the sample clip; the engines take turns step by step, so that a change in the machine's load
+  falls on all of them alike;
+- end to end: `staf-track VIDEO -o t.json --model M --provider P --precision Q` as a whole
+  process, start-up included, on all frames of vtest.avi (768 x 576, default height): fps =
+  frames / wall seconds, and the process's peak RSS;
+- the accuracy figures of bench/precision_check.py, read from the model card.
+
+    python bench/engines.py [MODEL.onnx ...] [--e2e-frames N] [--record] [--json F]
+
+--record stores step_ms (the 368 x 496 median, which `--precision auto` compares), the step
+times at both sizes, the end-to-end fps and peak RSS in each card's measured.engines rows.
+"""
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+from precision_check import MODELS, engines, record_engine_rows  # noqa: E402
+from step_latency import real_frames  # noqa: E402
+from staf_deploy.step import FIELD_NAMES, NetworkStep, zero_state  # noqa: E402
+
+VIDEO = REPO.parent / "shared" / "data" / "vtest.avi"
+SIZES = ((368, 496), (368, 656))
+STAF_TRACK = Path(sys.executable).with_name("staf-track")
+TIME = "/usr/bin/time"  # GNU time (Debian package "time")
+
+def step_times(model, steps, warmup):
+    """{engine: {"368x496": median ms, ...}} with the engines taking turns step by step."""
+    figures = {engine: {} for engine in engines()}
+    for height, width in SIZES:
+        frames = real_frames(height, width, steps + warmup)
+        runs = []
+        for engine in figures:
+            network = NetworkStep(model, *engine)
+            outputs = list(FIELD_NAMES) + [spec["output"] for spec in network.card["state"]]
+            state = {spec["input"]: zeros for spec, zeros in
+                     zip(network.card["state"], zero_state(network.card, (height // 8,
+                                                                          width // 8)))}
+            runs.append((engine, network.session, outputs, state, []))
+        for index, frame in enumerate(frames):
+            for engine, session, outputs, state, times in runs:
+                start = time.perf_counter()
+                result = session.run(outputs, {"image": frame, **state})
+                times.append(1000 * (time.perf_counter() - start))
+                state.update(zip(state, result[len(FIELD_NAMES):]))
+        for engine, _, _, _, times in runs:
+            figures[engine][f"{height}x{width}"] = round(statistics.median(times[warmup:]), 1)
+    return figures
+
+def end_to_end(model, engine, frames):
+    """fps of a whole staf-track process on VIDEO (start-up included) and its peak RSS in MB."""
+    with tempfile.TemporaryDirectory() as folder:
+        command = [str(STAF_TRACK), str(VIDEO), "-o", str(Path(folder) / "t.json"), "--quiet",
+                   "--provider", engine[0], "--precision", engine[1]]
+        command += ["--model", str(model)] if model is not None else []
+        command += ["--max-frames", str(frames)] if frames else []
+        # GNU time measures the peak RSS: a child forked straight from this large process
+        # would report this process's RSS at the fork as its own peak.
+        start = time.perf_counter()
+        finished = subprocess.run([TIME, "-f", "peak_rss_kb %M", *command], text=True,
+                                  stderr=subprocess.PIPE)
+        wall = time.perf_counter() - start
+        lines = finished.stderr.strip().splitlines()
+        if finished.returncode != 0:
+            raise SystemExit(f"{' '.join(command)} failed: {lines[-2:]}")
+        summary, peak = lines[-2], int(lines[-1].split()[1])
+    tracked = int(summary.split()[0])
+    return {"fps": round(tracked / wall, 1), "frames": tracked, "wall_s": round(wall, 1),
+            "peak_rss_mb": round(peak / 1024), "summary": summary}
+
+def accuracy(card, engine):
+    rows = (card.get("measured") or {}).get("engines", {}).get("rows", [])
+    return next((r for r in rows if (r["provider"], r["precision"]) == engine), None)
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("models", nargs="*", type=Path, default=MODELS)
+    parser.add_argument("--steps", type=int, default=40)
+    parser.add_argument("--warmup", type=int, default=5)
+    parser.add_argument("--e2e-frames", type=int, default=None,
+                        help="track only this many frames of vtest.avi (default: all 795)")
+    parser.add_argument("--record", action="store_true",
+                        help="store the figures in each model's card (measured.engines rows)")
+    parser.add_argument("--json", type=Path, help="also save the figures here")
+    args = parser.parse_args()
+    sizes = [f"{h}x{w}" for h, w in SIZES]
+    print(f"{'model':<24}{'engine':<16}" + "".join(f"{'ms ' + s:>12}" for s in sizes)
+          + f"{'x cpu':>7}{'e2e fps':>9}{'RSS MB':>8}  accuracy check (cam02 / vtest AP, MOTA)")
+    rows = []
+    for model in args.models:
+        times = step_times(model, args.steps, args.warmup)
+        card = NetworkStep(model, provider="cpu").card
+        reference = times[("cpu", "fp32")][sizes[0]]
+        for engine, by_size in times.items():
+            row = {"model": model.name, "provider": engine[0], "precision": engine[1],
+                   "step_ms": by_size[sizes[0]], "step_ms_by_size": by_size,
+                   "speedup_vs_cpu_fp32": round(reference / by_size[sizes[0]], 2),
+                   "end_to_end_vtest": end_to_end(model, engine, args.e2e_frames)}
+            checked = accuracy(card, engine)
+            row["accuracy_passed"] = checked["passed"] if checked else None
+            row["tracking"] = checked["tracking"] if checked else None
+            rows.append(row)
+            print_row(row, sizes)
+        if args.record:
+            record_engine_rows(model, [
+                {"provider": r["provider"], "precision": r["precision"], "step_ms": r["step_ms"],
+                 "step_ms_by_size": r["step_ms_by_size"],
+                 "end_to_end_vtest_fps": r["end_to_end_vtest"]["fps"],
+                 "peak_rss_mb": r["end_to_end_vtest"]["peak_rss_mb"]}
+                for r in rows if r["model"] == model.name])
+    if args.json:
+        args.json.write_text(json.dumps({"machine": machine(), "rows": rows}, indent=2))
+
+def print_row(row, sizes):
+    e2e = row["end_to_end_vtest"]
+    check = "not checked" if row["tracking"] is None else \
+        ("passed " if row["accuracy_passed"] else "FAILED ") + " / ".join(
+            f"{t['ap']:.1f}, {t['mota']:.1f}" for t in row["tracking"].values())
+    print(f"{row['model']:<24}{row['provider'] + ' ' + row['precision']:<16}"
+          + "".join(f"{row['step_ms_by_size'][s]:>12.1f}" for s in sizes)
+          + f"{row['speedup_vs_cpu_fp32']:>7.2f}{e2e['fps']:>9.1f}{e2e['peak_rss_mb']:>8}  "
+          + check, flush=True)
+
+def machine():
+    import onnxruntime
+
+    return {"cores": os.cpu_count(), "onnxruntime": onnxruntime.__version__,
+            "load_average": os.getloadavg()[0], "python": sys.version.split()[0]}
+
+if __name__ == "__main__":
+    main()

@@ -21,7 +21,7 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
               help="Where to write the tracks (a directory for --format openpose).")
 @click.option("--model", type=click.Path(path_type=Path), default=None,
-              help="STAF step graph (.onnx). Default: the shipped Model II-B.")
+              help="STAF step graph (.onnx). Default: the shipped Model I-B.")
 @click.option("--provider", type=click.Choice(["auto", "cpu", "openvino", "cuda"]),
               default="auto", show_default=True,
               help="onnxruntime execution provider. auto: CUDA where installed, else the fastest "

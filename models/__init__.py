@@ -3,4 +3,4 @@
 from pathlib import Path
 
 MODELS_DIR = Path(__file__).resolve().parent
-DEFAULT_MODEL = MODELS_DIR / "staf-II-B-coco18.onnx"
+DEFAULT_MODEL = MODELS_DIR / "staf-I-B-coco18.onnx"

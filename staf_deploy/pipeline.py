@@ -19,7 +19,7 @@ from .video import ShotChangeDetector
 class Tracker:
     """Tracks everyone's pose through a video with one STAF step model.
 
-    model: path of a STAF step graph (default: the shipped Model II-B).
+    model: path of a STAF step graph (default: the shipped Model I-B).
     provider, precision: the engine (staf_deploy.engines); "auto" takes the fastest one that
     passed its accuracy check in the model card and is installed here.
     height: network input height (default: the model card's); multi_scale also runs 2x and

@@ -31,7 +31,7 @@ def sample_tracks(tmp_path_factory):
 def test_tracks_the_sample(sample_tracks):
     tracks, lines = sample_tracks
     assert tracks["video"]["width"] == 768 and tracks["video"]["height"] == 576
-    assert tracks["model"]["type"] == "II" and tracks["model"]["topology"] == "B"
+    assert tracks["model"]["type"] == "I" and tracks["model"]["topology"] == "B"
     assert len(tracks["keypoints"]) == 18
     assert [f["index"] for f in tracks["frames"]] == list(range(12))
     counts = [len(f["people"]) for f in tracks["frames"]]

@@ -117,6 +117,7 @@ class NetworkStep:
         base = height or self.card["default_height"]
         self.heights = [2 * base, base, base // 2] if multi_scale else [base]
         self.states = [None] * len(self.heights)
+        self.sizes_run = set()
 
     def reset(self):
         """Forget the recurrent state: the next frame is a first frame (video start, new shot)."""
@@ -146,6 +147,19 @@ class NetworkStep:
         if state is None or state[0].shape()[-2:] != list(grid):
             state = [ort.OrtValue.ortvalue_from_numpy(zeros, self.device, 0)
                      for zeros in zero_state(self.card, grid)]
+        if self.engine.provider == "openvino" and image.shape not in self.sizes_run:
+            # OpenVINO's first inference at a new input size returns wrong fields for a graph
+            # with an If node (Models II and III: heatmap error 0.8 against the CPU provider,
+            # exact from the second run on; bench/bf16_drift.py), so that run is thrown away.
+            self.sizes_run.add(image.shape)
+            self._run(image, state)
+        outputs = self._run(image, state)
+        self.states[index] = outputs[len(FIELD_NAMES):]
+        fields = [outputs[i].numpy()[0] for i in range(len(FIELD_NAMES))]
+        valid = (-(-h // self.stride), -(-w // self.stride))
+        return fields, scale, valid
+
+    def _run(self, image, state):
         binding = self.session.io_binding()
         binding.bind_cpu_input("image", image)
         for spec, value in zip(self.card["state"], state):
@@ -155,11 +169,7 @@ class NetworkStep:
         for spec in self.card["state"]:
             binding.bind_output(spec["output"], self.device)  # stays on the device under CUDA
         self.session.run_with_iobinding(binding)
-        outputs = binding.get_outputs()
-        self.states[index] = outputs[len(FIELD_NAMES):]
-        fields = [outputs[i].numpy()[0] for i in range(len(FIELD_NAMES))]
-        valid = (-(-h // self.stride), -(-w // self.stride))
-        return fields, scale, valid
+        return binding.get_outputs()
 
 
 

@@ -142,3 +142,25 @@ def test_openvino_bf16_fields_stay_near_fp32_over_recurrent_frames():
         assert np.mean([e.mean() for e in error]) < 0.02, name
         assert max(e.max() for e in error) < 0.8, name
         assert max(e.mean() for e in error) > 0, "bf16 gave fp32's exact fields: hint ignored?"
+
+
+openvino = pytest.mark.skipif(engines.openvino_device() is None,
+                              reason="needs onnxruntime-ep-openvino")
+
+
+@openvino
+def test_openvino_first_frame_of_a_graph_with_an_if_node_is_right():
+    """OpenVINO's first inference at a new input size is wrong for Model II's If node (heatmap
+    error 0.8); NetworkStep throws that run away, so fp32 fields match the CPU provider's from
+    the first frame on, also at a second input size."""
+    model = MODELS_DIR / "staf-II-B-coco18.onnx"
+    reference = NetworkStep(model, provider="cpu", precision="fp32")
+    tested = NetworkStep(model, provider="openvino", precision="fp32")
+    frames = [frame for _, _, frame in open_video(SAMPLE).frames(max_frames=2)]
+    for frame in (frames[0], frames[1], frames[0][:, :512]):
+        if frame.shape[1] == 512:
+            reference.reset()
+            tested.reset()
+        expected, got = reference(frame), tested(frame)
+        for name in FIELD_NAMES:
+            assert np.abs(getattr(got, name) - getattr(expected, name)).max() < 1e-3, name

@@ -84,6 +84,39 @@ def accuracy(card, engine):
     rows = (card.get("measured") or {}).get("engines", {}).get("rows", [])
     return next((r for r in rows if (r["provider"], r["precision"]) == engine), None)
 
+def run(models, steps=40, warmup=5, e2e_frames=None, record=False):
+    sizes = [f"{h}x{w}" for h, w in SIZES]
+    print(f"{'model':<24}{'engine':<16}" + "".join(f"{'ms ' + s:>12}" for s in sizes)
+          + f"{'x cpu':>7}{'e2e fps':>9}{'RSS MB':>8}  accuracy check (cam02 / vtest AP, MOTA)")
+    rows = []
+    for model in models:
+        times = step_times(model, steps, warmup)
+        card = NetworkStep(model, provider="cpu").card
+        reference = times[("cpu", "fp32")][sizes[0]]
+        for engine, by_size in times.items():
+            row = {"model": model.name, "provider": engine[0], "precision": engine[1],
+                   "step_ms": by_size[sizes[0]], "step_ms_by_size": by_size,
+                   "speedup_vs_cpu_fp32": round(reference / by_size[sizes[0]], 2),
+                   "end_to_end_vtest": end_to_end(model, engine, e2e_frames)}
+            checked = accuracy(card, engine)
+            row["accuracy_passed"] = checked["passed"] if checked else None
+            row["tracking"] = checked["tracking"] if checked else None
+            row["field_error"] = checked["field_error"] if checked else None
+            rows.append(row)
+            print_row(row, sizes)
+        if record:
+            record_engine_rows(model, [
+                {"provider": r["provider"], "precision": r["precision"], "step_ms": r["step_ms"],
+                 "step_ms_by_size": r["step_ms_by_size"],
+                 "end_to_end_vtest_fps": r["end_to_end_vtest"]["fps"],
+                 "peak_rss_mb": r["end_to_end_vtest"]["peak_rss_mb"]}
+                for r in rows if r["model"] == model.name])
+    default = end_to_end(None, ("auto", "auto"), e2e_frames)
+    print(f"default (no --model, --provider auto --precision auto): {default['summary']}; "
+          f"{default['fps']} fps, peak RSS {default['peak_rss_mb']} MB")
+    return {"machine": machine(), "sizes": sizes, "rows": rows, "default": default}
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("models", nargs="*", type=Path, default=MODELS)
@@ -95,33 +128,10 @@ def main():
                         help="store the figures in each model's card (measured.engines rows)")
     parser.add_argument("--json", type=Path, help="also save the figures here")
     args = parser.parse_args()
-    sizes = [f"{h}x{w}" for h, w in SIZES]
-    print(f"{'model':<24}{'engine':<16}" + "".join(f"{'ms ' + s:>12}" for s in sizes)
-          + f"{'x cpu':>7}{'e2e fps':>9}{'RSS MB':>8}  accuracy check (cam02 / vtest AP, MOTA)")
-    rows = []
-    for model in args.models:
-        times = step_times(model, args.steps, args.warmup)
-        card = NetworkStep(model, provider="cpu").card
-        reference = times[("cpu", "fp32")][sizes[0]]
-        for engine, by_size in times.items():
-            row = {"model": model.name, "provider": engine[0], "precision": engine[1],
-                   "step_ms": by_size[sizes[0]], "step_ms_by_size": by_size,
-                   "speedup_vs_cpu_fp32": round(reference / by_size[sizes[0]], 2),
-                   "end_to_end_vtest": end_to_end(model, engine, args.e2e_frames)}
-            checked = accuracy(card, engine)
-            row["accuracy_passed"] = checked["passed"] if checked else None
-            row["tracking"] = checked["tracking"] if checked else None
-            rows.append(row)
-            print_row(row, sizes)
-        if args.record:
-            record_engine_rows(model, [
-                {"provider": r["provider"], "precision": r["precision"], "step_ms": r["step_ms"],
-                 "step_ms_by_size": r["step_ms_by_size"],
-                 "end_to_end_vtest_fps": r["end_to_end_vtest"]["fps"],
-                 "peak_rss_mb": r["end_to_end_vtest"]["peak_rss_mb"]}
-                for r in rows if r["model"] == model.name])
+    figures = run(args.models, args.steps, args.warmup, args.e2e_frames, args.record)
     if args.json:
-        args.json.write_text(json.dumps({"machine": machine(), "rows": rows}, indent=2))
+        args.json.write_text(json.dumps(figures, indent=2))
+
 
 def print_row(row, sizes):
     e2e = row["end_to_end_vtest"]

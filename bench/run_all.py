@@ -28,6 +28,7 @@ REPO = BENCH.parent
 sys.path.insert(0, str(BENCH))
 sys.path.insert(0, str(REPO))
 import end_to_end  # noqa: E402
+import engines  # noqa: E402
 import framerate  # noqa: E402
 import memory  # noqa: E402
 from decoder_scaling import measure as measure_decoder  # noqa: E402
@@ -37,9 +38,11 @@ MODELS = [REPO / "models" / f"staf-{m}-B-coco18.onnx" for m in ("I", "II", "III"
 VIDEO = REPO.parent / "shared" / "data" / "vtest.avi"
 PEOPLE = (1, 2, 5, 10, 15, 20, 25, 30, 35, 40)
 FULL = {"step_steps": 40, "step_warmup": 5, "e2e_frames": 150, "e2e_warmup": 5,
-        "decoder_frames": 60, "decoder_warmup": 10, "memory_frames": 1000, "memory_every": 100}
+        "decoder_frames": 60, "decoder_warmup": 10, "memory_frames": 1000, "memory_every": 100,
+        "engines_e2e_frames": None}
 QUICK = {"step_steps": 5, "step_warmup": 2, "e2e_frames": 20, "e2e_warmup": 3,
-         "decoder_frames": 10, "decoder_warmup": 3, "memory_frames": 300, "memory_every": 100}
+         "decoder_frames": 10, "decoder_warmup": 3, "memory_frames": 300, "memory_every": 100,
+         "engines_e2e_frames": 30}
 PART_LABELS = {"decode": "video decode", "network": "network step",
                "decoder_tracker": "decoder + tracker", "other": "other"}
 
@@ -111,6 +114,9 @@ def main():
         ("decoder_scaling", lambda: decoder_scaling(settings)),
         ("framerate", lambda: framerate.run(args.framerate_models, args.gt_model, args.height,
                                             framerate.clips_for(args.quick))),
+        ("engines", lambda: engines.run(args.models, settings["step_steps"],
+                                        settings["step_warmup"], settings["engines_e2e_frames"],
+                                        record=not args.quick)),
         ("memory", lambda: memory.run(args.memory_model, VIDEO, settings["memory_frames"],
                                       settings["memory_every"])),
     ]
@@ -248,6 +254,7 @@ def markdown(figures):
     parts += end_to_end_section(figures["end_to_end"])
     parts += decoder_section(figures["decoder_scaling"], settings)
     parts += framerate_section(figures["framerate"])
+    parts += engines_section(figures["engines"])
     parts += memory_section(figures["memory"])
     return "\n".join(parts) + "\n"
 
@@ -373,13 +380,62 @@ def framerate_section(figures):
     ]
 
 
+def engines_section(figures):
+    sizes = figures["sizes"]
+    rows = figures["rows"]
+
+    def check(row):
+        if row["tracking"] is None:
+            return "not checked", ""
+        tracking = " / ".join(f"{t['ap']:.1f}, {t['mota']:.1f}, {t['id_switches']}"
+                              for t in row["tracking"].values())
+        error = row["field_error"]
+        fields = ", ".join(f"{error['mean_abs'][n]:.4f} / {error['max_abs'][n]:.2f}"
+                           for n in ("heatmaps", "pafs", "tafs"))
+        return ("passed " if row["accuracy_passed"] else "**failed** ") + tracking, fields
+
+    default = figures["default"]
+    return [
+        "", "## Engines and precisions", "",
+        "`bench/engines.py`: each model on each engine available here. Step ms: `session.run` "
+        "alone, median, recurrent state fed back, the engines taking turns step by step in one "
+        "process. End to end: `staf-track vtest.avi -o t.json --model M --provider P "
+        "--precision Q` as a whole process, start-up included, all frames, default height "
+        "(368 x 496 input): fps = frames / wall seconds, and its peak RSS (GNU time). Accuracy: "
+        "`bench/precision_check.py`, recorded in each card; field error = mean / max abs "
+        "against the CPU provider in fp32 over 120 frames of vtest, cam01 and cam02 (heatmaps, "
+        "PAFs, TAFs); tracking = AP, MOTA, id switches against **pseudo-ground-truth** (fp32 "
+        "Model I-B at a larger height; no human labels exist) on held-out cam02 / vtest; a "
+        "row passes when AP and MOTA are within 1.0 of the same model in fp32 and it has at "
+        "most 2 more id switches. `--precision auto` picks only rows that passed.",
+        "",
+        table(["model", "engine", *[f"step ms {s}" for s in sizes], "x CPU fp32",
+               "e2e fps vtest", "peak RSS MB", "accuracy check: cam02 / vtest",
+               "field error"],
+              [[r["model"], f"{r['provider']} {r['precision']}",
+                *[f"{r['step_ms_by_size'][s]:.1f}" for s in sizes],
+                f"{r['speedup_vs_cpu_fp32']:.2f}", f"{r['end_to_end_vtest']['fps']:.1f}",
+                str(r["end_to_end_vtest"]["peak_rss_mb"]), *check(r)] for r in rows]),
+        "",
+        f"The default, `staf-track vtest.avi -o t.json` (no options): "
+        f"{default['summary'].split('; wrote')[0]}; {default['fps']:.1f} fps as a whole "
+        f"process ({default['frames']} frames in {default['wall_s']:.1f} s), peak RSS "
+        f"{default['peak_rss_mb']} MB.",
+    ]
+
+
 def memory_section(figures):
     samples = figures["samples"]
     return [
         "", "## Memory", "",
         f"`bench/memory.py`: a fresh process tracks {figures['frames']} frames of "
-        f"{figures['video']} (looped) with {figures['model']} at the default height, writing "
-        f"JSON, and samples its resident set size every {figures['every']} frames.",
+        f"{figures['video']} (looped) with {figures['model']} at the default height on "
+        f"{figures['engine']}, writing JSON, and samples its resident set size every "
+        f"{figures['every']} frames. Where it goes, stage by stage (RSS after each):",
+        "",
+        table(["stage", "RSS MB", "added MB"],
+              [[stage, f"{mb:.0f}", f"{mb - previous:+.0f}"] for (stage, mb), (_, previous)
+               in zip(figures["stages"], [("", 0.0)] + figures["stages"][:-1])]),
         "",
         table(["frames", *[str(n) for n, _ in samples]],
               [["RSS (MB)", *[f"{mb:.0f}" for _, mb in samples]]]),

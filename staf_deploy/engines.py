@@ -4,11 +4,13 @@ cpu is onnxruntime's own CPU provider (fp32). openvino is Intel's OpenVINO, reac
 plugin execution provider `onnxruntime-ep-openvino` (fp32, or bf16 through OpenVINO's precision
 hint on CPUs that have it). cuda is onnxruntime-gpu's CUDA provider (fp32).
 
-`auto` decides from the model card's engine record (written by bench/precision_check.py): the
-fastest provider and precision that passed their accuracy check for that model, where they are
-available here; CUDA first where it is installed; onnxruntime's CPU provider in fp32 otherwise.
+`auto` decides from the model card's engine record (accuracy from bench/precision_check.py,
+speed from bench/engines.py): the fastest provider and precision that passed their accuracy
+check for that model, where they are available here; CUDA first where it is installed;
+onnxruntime's CPU provider in fp32 where the card has no record.
 """
 
+import functools
 import json
 import os
 import tempfile
@@ -35,17 +37,10 @@ class Engine:
         return f"{self.provider} {self.precision}"
 
 
-_openvino_device = []  # the registered plugin's CPU device, looked up once per process
-
-
+@functools.cache
 def openvino_device():
-    """The OpenVINO CPU device of the plugin execution provider, or None where not installed."""
-    if not _openvino_device:
-        _openvino_device.append(_register_openvino())
-    return _openvino_device[0]
-
-
-def _register_openvino():
+    """The OpenVINO CPU device of the plugin execution provider (registered once per process),
+    or None where it is not installed."""
     import onnxruntime as ort
 
     try:

@@ -115,6 +115,7 @@ class NetworkStep:
         base = height or self.card["default_height"]
         self.heights = [2 * base, base, base // 2] if multi_scale else [base]
         self.states = [None] * len(self.heights)
+        self.sizes_run = set()
 
     def reset(self):
         """Forget the recurrent state: the next frame is a first frame (video start, new shot)."""
@@ -149,6 +150,24 @@ class NetworkStep:
         if first:
             state = [ort.OrtValue.ortvalue_from_numpy(zeros, self.device, 0)
                      for zeros in zero_state(self.card, grid)]
+        if self.engine.provider == "openvino" and image.shape not in self.sizes_run:
+            # OpenVINO's first inference at a new input size returns wrong fields for a graph
+            # with an If node (Models II and III: heatmap error 0.8 against the CPU provider,
+            # exact from the second run on; bench/bf16_drift.py), so that run is thrown away.
+            self.sizes_run.add(image.shape)
+            self._run(image, state)
+        outputs = self._run(image, state)
+        if first:
+            try:
+                check_outputs(self.card, [value.shape() for value in outputs], grid)
+            except CardError as error:
+                raise ModelError(f"{self.model_path}: {error}") from None
+        self.states[index] = outputs[len(FIELD_NAMES):]
+        fields = [outputs[i].numpy()[0] for i in range(len(FIELD_NAMES))]
+        valid = (-(-h // self.stride), -(-w // self.stride))
+        return fields, scale, valid
+
+    def _run(self, image, state):
         binding = self.session.io_binding()
         binding.bind_cpu_input("image", image)
         for spec, value in zip(self.card["state"], state):
@@ -160,18 +179,10 @@ class NetworkStep:
         try:
             self.session.run_with_iobinding(binding)
         except Exception as error:  # onnxruntime's own error types (out of memory among them)
-            raise ModelError(f"{self.model_path}: the network step failed at input {ph}x{pw}: "
+            raise ModelError(f"{self.model_path}: the network step failed at input "
+                             f"{image.shape[1]}x{image.shape[2]}: "
                              f"{str(error).splitlines()[0][:200]}") from None
-        outputs = binding.get_outputs()
-        if first:
-            try:
-                check_outputs(self.card, [value.shape() for value in outputs], grid)
-            except CardError as error:
-                raise ModelError(f"{self.model_path}: {error}") from None
-        self.states[index] = outputs[len(FIELD_NAMES):]
-        fields = [outputs[i].numpy()[0] for i in range(len(FIELD_NAMES))]
-        valid = (-(-h // self.stride), -(-w // self.stride))
-        return fields, scale, valid
+        return binding.get_outputs()
 
 
 def zero_state(card, grid):

@@ -1,7 +1,7 @@
 """The bad-input sweep: about 70 hostile or careless uses of staf-track and staf-export, as a new
 user would try them, each in a fresh folder; prints a Markdown table of what happened.
 
-    python bench/bad_input_sweep.py [--only WORD] > sweep.md
+    python bench/bad_input_sweep.py [--only WORD] [--cases 1-35] > sweep.md
 
 Columns: the case, the command (run by bash in the case's folder, which holds v.mp4, a copy of
 the sample, and whatever the case prepared), the exit status, the first error line (or the last
@@ -304,8 +304,9 @@ def run_case(folder, command, options):
     environment = dict(os.environ, PATH=f"{BIN}:{os.environ['PATH']}")
     if "signal" not in options:
         completed = subprocess.run(["bash", "-c", command], cwd=folder, env=environment,
-                                   capture_output=True, text=True, timeout=600)
-        return completed.returncode, completed.stdout + completed.stderr
+                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                   timeout=600)
+        return completed.returncode, completed.stdout
     process = subprocess.Popen(["bash", "-c", "exec " + command], cwd=folder, env=environment,
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 120
@@ -337,13 +338,15 @@ def message(output):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", default=None, help="Run only cases whose name contains this.")
+    parser.add_argument("--cases", default=None, help="Run only these numbers, e.g. 1-35.")
     arguments = parser.parse_args()
+    first, last = map(int, arguments.cases.split("-")) if arguments.cases else (1, len(CASES))
     print("| # | case | command | exit | message | files left |")
     print("|---|---|---|---|---|---|")
     scratch = Path(tempfile.mkdtemp(prefix="staf-sweep-"))
     try:
         for number, (name, setup, command, options) in enumerate(CASES, 1):
-            if arguments.only and arguments.only not in name:
+            if arguments.only and arguments.only not in name or not first <= number <= last:
                 continue
             folder = scratch / f"case{number:02d}"
             folder.mkdir()

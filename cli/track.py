@@ -1,6 +1,7 @@
 """staf-track: tracked 2D poses of everyone in a video."""
 
 import contextlib
+import os
 import signal
 import statistics
 import sys
@@ -73,9 +74,12 @@ def main(video, output, model, provider, precision, height, multi_scale, output_
          start, max_frames, occlusion_memory, no_shot_detection, quiet):
     """Track the 2D pose of everyone in VIDEO and write the tracks to OUTPUT."""
     warnings.showwarning = _one_line_warnings
+    # FFmpeg's own log lines (e.g. "moov atom not found") would come before our one line, which
+    # says the same; a user can set the variable to see them.
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
     if multi_scale and height is not None and 2 * height > MAX_HEIGHT:
         raise click.BadParameter(f"--multi-scale also runs at twice the height, so {height} "
-                                 f"is too high: at most {MAX_HEIGHT // 2}", param_hint="--height")
+                                 f"is too high: at most {MAX_HEIGHT // 2}", param_hint="'--height'")
     from staf_deploy.engines import EngineError
     from staf_deploy.step import ModelError
     from staf_deploy.video import VideoError
@@ -134,6 +138,9 @@ def run(video_path, output, model, provider, precision, height, multi_scale, out
     from staf_deploy.writers import check_distinct, check_writable, make_writer
     from staf_models import DEFAULT_MODEL
 
+    import onnxruntime
+
+    onnxruntime.set_default_logger_severity(4)  # its errors come as exceptions, told in one line
     check_writable(output, directory=output_format == "openpose")
     if render is not None:
         check_writable(render)

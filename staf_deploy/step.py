@@ -7,6 +7,7 @@ same shape that is fed back on the next frame. All-zero state starts a video (or
 """
 
 import math
+import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,6 +51,8 @@ def open_session(path, providers=("CPUExecutionProvider",), options=None):
     import onnxruntime as ort
 
     path = Path(path)
+    if path.is_dir():
+        raise ModelError(f"{path}: is a directory, not a model file")
     if not path.is_file():
         raise ModelError(f"{path}: no such model file")
     try:
@@ -179,9 +182,14 @@ class NetworkStep:
         try:
             self.session.run_with_iobinding(binding)
         except Exception as error:  # onnxruntime's own error types (out of memory among them)
-            raise ModelError(f"{self.model_path}: the network step failed at input "
-                             f"{image.shape[1]}x{image.shape[2]}: "
-                             f"{str(error).splitlines()[0][:200]}") from None
+            where = f"{self.model_path}: the network step at input {image.shape[1]}x{image.shape[2]}"
+            wanted = re.search(r"Failed to allocate memory for requested buffer of size (\d+)",
+                               str(error))
+            if wanted:
+                raise ModelError(f"{where} ran out of memory (onnxruntime could not allocate "
+                                 f"{int(wanted.group(1)):,} bytes more); try a smaller height"
+                                 ) from None
+            raise ModelError(f"{where} failed: {str(error).splitlines()[0][:200]}") from None
         return binding.get_outputs()
 
 

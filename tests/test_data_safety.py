@@ -452,7 +452,7 @@ def test_onnxruntime_out_of_memory_is_one_line(tmp_path, monkeypatch):
 
     monkeypatch.setattr(onnxruntime.InferenceSession, "run_with_iobinding", out_of_memory)
     result, lines = run(SAMPLE, "-o", tmp_path / "t.json", "--max-frames", 2)
-    assert_one_line_failure(result, lines, "Failed to allocate memory", "368x496")
+    assert_one_line_failure(result, lines, "out of memory", "3,700,000,000 bytes", "368x496")
     assert everything_under(tmp_path) == []
 
 

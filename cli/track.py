@@ -27,6 +27,17 @@ class Stopped(BaseException):
         self.signum = signum
 
 
+# The stop signal received, if any. The handler raises Stopped wherever the main thread is, but
+# where that is inside a __del__ or a callback Python only prints it and goes on; the frame loop
+# looks here too, so that a run always stops.
+_received = []
+
+
+def _raise_if_stopped():
+    if _received:
+        raise Stopped(_received[0])
+
+
 class Interrupted(click.ClickException):
     def __init__(self, signum):
         super().__init__(f"stopped by {signal.Signals(signum).name}; no output written")
@@ -112,8 +123,10 @@ def _stopping_on_signals():
     def stop(signum, frame):
         for number in previous:
             signal.signal(number, signal.SIG_IGN)
+        _received.append(signum)
         raise Stopped(signum)
 
+    _received.clear()
     previous = {number: signal.getsignal(number) for number in STOP_SIGNALS
                 if signal.getsignal(number) is not signal.SIG_IGN}
     for number in previous:
@@ -171,6 +184,7 @@ def run(video_path, output, model, provider, precision, height, multi_scale, out
                    desc=Path(video_path).name, dynamic_ncols=True)
         tracker.reset()
         for index, time_s, frame in source.frames(start=start, max_frames=max_frames):
+            _raise_if_stopped()
             result = tracker.track_frame(frame, index, time_s)
             writer.write(result)
             if overlay is not None:
@@ -186,6 +200,7 @@ def run(video_path, output, model, provider, precision, height, multi_scale, out
         # All finished before any is put in place: a late failure leaves none of them behind.
         for finished in filter(None, (writer, overlay)):
             finished.finish()
+        _raise_if_stopped()
     elapsed = time.perf_counter() - started
     return (f"{frames_done} frames, {statistics.mean(people_per_frame):.1f} people per frame, "
             f"{len(tracks)} tracks, {frames_done / elapsed:.1f} fps on {tracker.network.engine}; "

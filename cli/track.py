@@ -28,8 +28,8 @@ class Stopped(BaseException):
 
 
 # The stop signal received, if any. The handler raises Stopped wherever the main thread is, but
-# where that is inside a __del__ or a callback Python only prints it and goes on; the frame loop
-# looks here too, so that a run always stops.
+# where that is inside a __del__ or a callback Python cannot raise it and goes on (and
+# sys.unraisablehook would print it); the frame loop looks here too, so that a run always stops.
 _received = []
 
 
@@ -126,14 +126,20 @@ def _stopping_on_signals():
         _received.append(signum)
         raise Stopped(signum)
 
+    def unraisable(report):
+        if not isinstance(report.exc_value, Stopped):
+            unraisable_hook(report)
+
     _received.clear()
     previous = {number: signal.getsignal(number) for number in STOP_SIGNALS
                 if signal.getsignal(number) is not signal.SIG_IGN}
     for number in previous:
         signal.signal(number, stop)
+    unraisable_hook, sys.unraisablehook = sys.unraisablehook, unraisable
     try:
         yield
     finally:
+        sys.unraisablehook = unraisable_hook
         for number, handler in previous.items():
             signal.signal(number, handler)
 

@@ -313,26 +313,30 @@ def test_a_stop_signal_cleans_up_and_keeps_the_old_output(tmp_path, signum, outp
     assert earlier.read_bytes() == b"an earlier overlay"
 
 
-def test_a_stop_signal_swallowed_where_it_landed_still_stops_the_run(tmp_path, monkeypatch):
-    # Python only prints an exception raised in a __del__ or a callback; the sweep once met a
-    # SIGINT landing in one, and the run went on to write everything and exit 0.
+class SignalsWhenCollected:
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.1)  # the handler runs in here, where Python cannot raise what it raises
+
+
+def test_a_stop_signal_landing_in_a_finaliser_still_stops_the_run(tmp_path, monkeypatch):
+    # The sweep once met a signal landing in a __del__: Python printed the exception and the
+    # run went on to write everything and exit 0.
     from staf_deploy.pipeline import Tracker
 
     real_track_frame = Tracker.track_frame
 
     def track_frame(self, frame, index=0, time_s=0.0):
         if index == 1:
-            try:
-                os.kill(os.getpid(), signal.SIGINT)
-                time.sleep(0.1)  # the handler runs in here
-            except BaseException:  # what Python does with an exception in __del__
-                pass
+            SignalsWhenCollected()
         return real_track_frame(self, frame, index, time_s)
 
     monkeypatch.setattr(Tracker, "track_frame", track_frame)
+    printed = []  # what Python would print as "Exception ignored in ..."
+    monkeypatch.setattr(sys, "unraisablehook", printed.append)
     result, lines = run(SAMPLE, "-o", tmp_path / "t.json", "--max-frames", 4, "--height", 184)
     assert result.exit_code == 128 + signal.SIGINT, result.output
-    assert lines == ["Error: stopped by SIGINT; no output written"]
+    assert lines == ["Error: stopped by SIGINT; no output written"] and printed == []
     assert everything_under(tmp_path) == []
 
 

@@ -27,10 +27,11 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
               help="onnxruntime execution provider. auto: CUDA where installed, else the fastest "
               "of OpenVINO and onnxruntime's CPU provider that passed the model card's accuracy "
               "check.")
-@click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "int8"]), default="auto",
-              show_default=True,
-              help="Network arithmetic. bf16 runs on OpenVINO on CPUs with bf16 support; auto: the "
-              "fastest precision that passed the model card's accuracy check (else fp32).")
+@click.option("--precision", type=click.Choice(["auto", "fp32", "fp16", "bf16", "int8"]),
+              default="auto", show_default=True,
+              help="Network arithmetic. fp16 and bf16 run on OpenVINO on CPUs that have them; "
+              "auto: the fastest precision that passed the model card's accuracy check (else "
+              "fp32).")
 @click.option("--height", type=click.IntRange(64, 2048), default=None,
               help="Network input height in pixels (default: the model card's, 368).")
 @click.option("--multi-scale", is_flag=True,

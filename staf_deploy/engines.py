@@ -1,8 +1,9 @@
 """Which onnxruntime execution provider runs a step graph, and at which precision.
 
 cpu is onnxruntime's own CPU provider (fp32). openvino is Intel's OpenVINO, reached through the
-plugin execution provider `onnxruntime-ep-openvino` (fp32, or bf16 through OpenVINO's precision
-hint on CPUs that have it). cuda is onnxruntime-gpu's CUDA provider (fp32).
+plugin execution provider `onnxruntime-ep-openvino` (fp32; fp16 and bf16 through OpenVINO's
+precision hint on CPUs that have them: AVX512-FP16, AVX512-BF16 or AMX). cuda is
+onnxruntime-gpu's CUDA provider (fp32).
 
 `auto` decides from the model card's engine record (accuracy from bench/precision_check.py,
 speed from bench/engines.py): the fastest provider and precision that passed their accuracy
@@ -14,13 +15,15 @@ import functools
 import json
 import os
 import tempfile
+import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass
 
 PROVIDERS = ("auto", "cpu", "openvino", "cuda")
-PRECISIONS = ("auto", "fp32", "bf16", "int8")
+PRECISIONS = ("auto", "fp32", "fp16", "bf16", "int8")
 OPENVINO_EP = "OpenVINOExecutionProvider"
-OPENVINO_PRECISION_HINTS = {"fp32": "f32", "bf16": "bf16"}
+OPENVINO_PRECISION_HINTS = {"fp32": "f32", "fp16": "f16", "bf16": "bf16"}
+OPENVINO_CAPABILITIES = {"fp16": "FP16", "bf16": "BF16"}
 INSTALL_OPENVINO = "pip install onnxruntime-ep-openvino (x86-64 Linux or Windows)"
 
 
@@ -64,7 +67,8 @@ def supported_precisions(provider):
     if provider != "openvino":
         return ("fp32",)
     capabilities = openvino_device().ep_metadata.get("OPTIMIZATION_CAPABILITIES", "").split()
-    return ("fp32", "bf16") if "BF16" in capabilities else ("fp32",)
+    return ("fp32",) + tuple(precision for precision, name in OPENVINO_CAPABILITIES.items()
+                             if name in capabilities)
 
 
 def installed(provider):
@@ -90,6 +94,7 @@ def choose_engine(card, provider="auto", precision="auto"):
         raise EngineError(f"unknown provider {provider!r}; expected {', '.join(PROVIDERS)}")
     if precision not in PRECISIONS:
         raise EngineError(f"unknown precision {precision!r}; expected {', '.join(PRECISIONS)}")
+    asked_for = precision
     if provider == "auto":
         provider = _auto_provider(card, precision)
     if not installed(provider):
@@ -101,11 +106,16 @@ def choose_engine(card, provider="auto", precision="auto"):
                           and row["precision"] in supported_precisions(provider)), "fp32")
     if precision not in supported_precisions(provider):
         why = "no int8 step graph ships for this model" if precision == "int8" else \
-            "this CPU has no bf16 support" if provider == "openvino" else \
-            "it runs fp32 only; bf16 needs --provider openvino" if provider == "cpu" else \
+            f"this CPU has no {precision} support" if provider == "openvino" else \
+            f"it runs fp32 only; {precision} needs --provider openvino" if provider == "cpu" else \
             "it runs fp32 only"
         raise EngineError(f"precision {precision} is not available on {provider} ({why}); "
                           f"available: {', '.join(supported_precisions(provider))}")
+    failed = [row for row in engine_record(card) if row.get("passed") is False
+              and (row["provider"], row["precision"]) == (provider, precision)]
+    if asked_for != "auto" and failed:
+        warnings.warn(f"{provider} {precision} failed this model's accuracy check (its card: "
+                      "measured.engines); --precision auto would not pick it")
     return Engine(provider, precision)
 
 
@@ -123,7 +133,7 @@ def _auto_provider(card, precision):
         if row["provider"] == "cpu" or (row["provider"] == "openvino" and installed("openvino")
                                         and row["precision"] in supported_precisions("openvino")):
             return row["provider"]
-    return "openvino" if precision == "bf16" and installed("openvino") else "cpu"
+    return "openvino" if precision in ("fp16", "bf16") and installed("openvino") else "cpu"
 
 
 @contextmanager

@@ -22,13 +22,13 @@ def row(provider, precision, passed, step_ms):
 
 
 RECORD = card_with([row("cpu", "fp32", True, 88.0), row("openvino", "fp32", True, 60.0),
-                    row("openvino", "bf16", True, 38.0)])
+                    row("openvino", "fp16", True, 45.0), row("openvino", "bf16", True, 38.0)])
 
 
 @pytest.fixture
 def installed(monkeypatch):
     """Pretend exactly these providers (and OpenVINO precisions) are installed here."""
-    def install(providers, openvino_precisions=("fp32", "bf16")):
+    def install(providers, openvino_precisions=("fp32", "fp16", "bf16")):
         monkeypatch.setattr(engines, "installed", lambda provider: provider in providers)
         monkeypatch.setattr(engines, "supported_precisions",
                             lambda p: tuple(openvino_precisions) if p == "openvino" else ("fp32",))
@@ -43,9 +43,11 @@ def test_auto_takes_the_fastest_engine_that_passed(installed):
 def test_auto_skips_a_precision_that_failed_its_check(installed):
     installed(["cpu", "openvino"])
     card = card_with([row("cpu", "fp32", True, 88.0), row("openvino", "fp32", True, 60.0),
-                      row("openvino", "bf16", False, 38.0)])
-    assert choose_engine(card) == Engine("openvino", "fp32")
-    assert choose_engine(card, provider="openvino") == Engine("openvino", "fp32")
+                      row("openvino", "fp16", True, 45.0), row("openvino", "bf16", False, 38.0)])
+    assert choose_engine(card) == Engine("openvino", "fp16")
+    assert choose_engine(card, provider="openvino") == Engine("openvino", "fp16")
+    with pytest.warns(UserWarning, match="failed this model's accuracy check"):
+        assert choose_engine(card, precision="bf16") == Engine("openvino", "bf16")
 
 
 def test_auto_falls_back_to_the_cpu_provider_without_openvino(installed):
@@ -85,6 +87,7 @@ def test_missing_openvino_says_how_to_install_it(installed):
 
 @pytest.mark.parametrize("provider, precision, why", [
     ("cpu", "bf16", "bf16 needs --provider openvino"),
+    ("cpu", "fp16", "fp16 needs --provider openvino"),
     ("cpu", "int8", "no int8 step graph"),
     ("openvino", "int8", "no int8 step graph"),
 ])

@@ -5,6 +5,7 @@ from pathlib import Path
 import click
 
 from staf_deploy.evaluation import EvaluationError, evaluate, format_report, report_as_json
+from staf_deploy.writers import AtomicOutput, OutputError
 
 
 class EvaluationFailed(click.ClickException):
@@ -18,18 +19,44 @@ class EvaluationFailed(click.ClickException):
               help="Predictions in either format: a file, or a folder with the same file names.")
 @click.option("--json", "json_path", default=None, help="Also write every figure to this JSON file.")
 @click.option("--no-tracking", is_flag=True, help="Only the pose estimation AP; no MOTA.")
-def main(gt_path, pred_path, json_path, no_tracking):
-    """Evaluate pose estimation (AP, PCKh@0.5) and tracking (MOTA) the PoseTrack way."""
+@click.option("--corrected", is_flag=True,
+              help="Fix poseval's bugs instead of reproducing them: keep the last frame of each "
+                   "sequence, MOTP from the matches only, empty frames counted as misses or false "
+                   "positives, best pairs matched first, tied scores as one threshold, joints "
+                   "absent from the ground truth left out, is_labeled respected. Not comparable "
+                   "with published numbers.")
+def main(gt_path, pred_path, json_path, no_tracking, corrected):
+    """Evaluate pose estimation (AP, PCKh@0.5) and tracking (MOTA) the PoseTrack way.
+
+    By default the numbers are those of the official evaluator, poseval, with its quirks: the
+    last frame of each sequence left out of tracking, MOTP summed over every motmetrics event,
+    an empty prediction frame as one dummy miss and false positive per joint, empty
+    ground-truth frames dropped, each prediction trying only its best ground-truth person,
+    tied scores ranked one by one, and joints absent from the ground truth scoring AP 0 in
+    Total. Where poseval would reject the input, or pair its frames otherwise, a warning on
+    standard error says so. --corrected fixes all of these.
+    """
     try:
-        report = evaluate(gt_path, pred_path, tracking=not no_tracking)
+        report = evaluate(gt_path, pred_path, tracking=not no_tracking, corrected=corrected)
     except EvaluationError as error:
         raise EvaluationFailed(str(error)) from None
+    for warning in report["warnings"]:
+        click.echo(f"warning: {warning}", err=True)
     click.echo(format_report(report))
     if json_path:
         try:
-            Path(json_path).write_text(report_as_json(report) + "\n")
+            output = AtomicOutput(json_path)
+        except OutputError as error:
+            raise EvaluationFailed(str(error)) from None
+        try:
+            Path(output.temp_path).write_text(report_as_json(report) + "\n")
         except OSError as error:
-            raise EvaluationFailed(f"cannot write {json_path}: {error}") from None
+            output.discard()
+            raise EvaluationFailed(f"cannot write {json_path}: {error.strerror}") from None
+        try:
+            output.commit()
+        except OutputError as error:
+            raise EvaluationFailed(str(error)) from None
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 import copy
 import json
 import random
+import re
 
 import numpy as np
 import pytest
@@ -55,8 +56,10 @@ def predictions_for(scene):
 def posetrack18(frames, with_head_boxes=True):
     images, annotations = [], []
     for image_id, frame in enumerate(frames):
+        number = re.search(r"(\d+)\.jpg$", frame["name"])
         images.append({
-            "id": image_id, "file_name": frame["name"], "frame_id": image_id, "vid_id": 1,
+            "id": image_id, "file_name": frame["name"], "vid_id": 1,
+            "frame_id": int(number.group(1)) if number else image_id,
             "is_labeled": frame["labelled"],
             "ignore_regions_x": [[x for x, _ in region] for region in frame["ignore"]],
             "ignore_regions_y": [[y for _, y in region] for region in frame["ignore"]],
@@ -72,7 +75,8 @@ def posetrack18(frames, with_head_boxes=True):
             if with_head_boxes:
                 annotation["bbox_head"] = body["head_box"]
             annotations.append(annotation)
-    return {"images": images, "annotations": annotations, "categories": [{"name": "person"}]}
+    return {"images": images, "annotations": annotations,
+            "categories": [{"name": "person", "keypoints": POSETRACK18_KEYPOINTS}]}
 
 
 def posetrack17(frames):
@@ -103,8 +107,10 @@ def write(folder, scene, layout=posetrack18):
 
 
 def run(tmp_path, scene, predictions, tracking=True, layout=posetrack18):
+    """The corrected rules, which these hand-worked cases check; tests/test_poseval_parity.py
+    checks the default (poseval's) rules against poseval itself."""
     return evaluate(write(tmp_path / "gt", scene, layout), write(tmp_path / "pred", predictions, layout),
-                    tracking)
+                    tracking, corrected=True)
 
 
 def joint(metric, name):
@@ -242,7 +248,8 @@ def test_input_order_changes_nothing(tmp_path):
     expected = run(tmp_path / "ordered", scene, predictions)
     for seed in range(3):
         report = run(tmp_path / f"shuffled{seed}", shuffled(scene, seed), shuffled(predictions, seed + 10))
-        assert report == expected
+        assert any("poseval pairs frames by position" in warning for warning in report.pop("warnings"))
+        assert report == {key: value for key, value in expected.items() if key != "warnings"}
 
 
 def test_both_formats_give_the_same_numbers(tmp_path):
@@ -257,7 +264,7 @@ def test_both_formats_give_the_same_numbers(tmp_path):
     assert from_2018["mota"]["groups"]["Total"] == pytest.approx(FIVE_OF_SIX)
     assert from_2017 == from_2018
     mixed = evaluate(write(tmp_path / "mixed_gt", scene, posetrack17),
-                     write(tmp_path / "mixed_pred", predictions, posetrack18))
+                     write(tmp_path / "mixed_pred", predictions, posetrack18), corrected=True)
     assert mixed == from_2018
 
 
@@ -266,7 +273,7 @@ def test_two_files_are_one_sequence_whatever_their_names(tmp_path):
     gt_file, pred_file = tmp_path / "ground_truth.json", tmp_path / "tracker_output.json"
     gt_file.write_text(json.dumps(posetrack18(scene["seq"])))
     pred_file.write_text(json.dumps(posetrack18(predictions_for(scene)["seq"])))
-    assert evaluate(gt_file, pred_file)["ap"]["groups"]["Total"] == pytest.approx(ALL)
+    assert evaluate(gt_file, pred_file, corrected=True)["ap"]["groups"]["Total"] == pytest.approx(ALL)
 
 
 def test_pseudo_ground_truth_derives_head_boxes_from_keypoints(tmp_path):
@@ -282,8 +289,8 @@ def test_pseudo_ground_truth_derives_head_boxes_from_keypoints(tmp_path):
     gt_folder = tmp_path / "gt"
     gt_folder.mkdir()
     (gt_folder / "seq.json").write_text(json.dumps(posetrack18(scene["seq"], with_head_boxes=False)))
-    near_report = evaluate(gt_folder, write(tmp_path / "near", near))
-    far_report = evaluate(gt_folder, write(tmp_path / "far", far))
+    near_report = evaluate(gt_folder, write(tmp_path / "near", near), corrected=True)
+    far_report = evaluate(gt_folder, write(tmp_path / "far", far), corrected=True)
     assert joint(near_report["ap"], "nose") == pytest.approx(ALL)
     assert joint(far_report["ap"], "nose") == 0.0
     assert near_report["ground_truth"]["pseudo"] is True
@@ -292,24 +299,53 @@ def test_pseudo_ground_truth_derives_head_boxes_from_keypoints(tmp_path):
     assert "Note: pseudo-ground-truth: 1 ground-truth people had no head box" in format_report(near_report)
 
 
-def test_pseudo_ground_truth_person_without_head_or_shoulders_is_dropped(tmp_path):
+def test_pseudo_ground_truth_legs_only_get_a_head_box_from_their_keypoints_box(tmp_path):
     legs_only = person(1, 100, 50)
     legs_only["joints"] = {name: xy for name, xy in legs_only["joints"].items()
                            if name.endswith(("knee", "ankle"))}
-    scene = {"seq": [{"name": "a.jpg", "labelled": True, "ignore": [], "people": [legs_only]}]}
+    # Knees and ankles span 40 x 40 px: a 5 px square head box, head size 0.6 * 5 * sqrt(2)
+    # = 4.24, so joints match within 2.12 px.
+    near, far = copy.deepcopy(legs_only), copy.deepcopy(legs_only)
+    near["joints"]["left_knee"] = (near["joints"]["left_knee"][0] + 2.0, near["joints"]["left_knee"][1])
+    far["joints"]["left_knee"] = (far["joints"]["left_knee"][0] + 2.3, far["joints"]["left_knee"][1])
+    gt_folder = tmp_path / "gt"
+    gt_folder.mkdir()
+    frame = {"name": "a.jpg", "labelled": True, "ignore": []}
+    (gt_folder / "seq.json").write_text(
+        json.dumps(posetrack18([dict(frame, people=[legs_only])], with_head_boxes=False)))
+    for body, expected in ((near, ALL), (far, 0.0)):
+        report = evaluate(gt_folder, write(tmp_path / str(expected), {"seq": [dict(frame, people=[body])]}),
+                          corrected=True)
+        assert joint(report["ap"], "left_knee") == expected
+        assert report["ground_truth"]["head_boxes_derived_from_keypoints"] == 1
+        assert report["ground_truth"]["people_dropped_without_head_box"] == 0
+
+
+def test_a_person_without_any_head_box_is_dropped_with_its_matched_prediction(tmp_path):
+    # Person 2 has one keypoint: no head box can be derived. It is dropped, and its identical
+    # prediction with it (matched with the sequence's median head size), as an ignore region
+    # would drop it; a false positive elsewhere is still one.
+    one_point = person(2, 400, 60)
+    one_point["joints"] = {"left_knee": one_point["joints"]["left_knee"]}
+    scene = {"seq": [{"name": f"{index:06d}.jpg", "labelled": True, "ignore": [],
+                      "people": [person(1, 100 + index, 50), one_point]} for index in range(2)]}
+    predictions = copy.deepcopy(scene)
+    predictions["seq"][1]["people"].append(person(9, 700, 50, score=0.95))
     gt_folder = tmp_path / "gt"
     gt_folder.mkdir()
     (gt_folder / "seq.json").write_text(json.dumps(posetrack18(scene["seq"], with_head_boxes=False)))
-    report = evaluate(gt_folder, write(tmp_path / "pred", scene))
-    assert report["ground_truth"]["people_dropped_without_head_box"] == 1
-    assert report["tracking_counts"]["left_knee"]["num_objects"] == 0
+    report = evaluate(gt_folder, write(tmp_path / "pred", predictions), corrected=True)
+    assert report["ground_truth"]["people_dropped_without_head_box"] == 2
+    assert report["ground_truth"]["predictions_dropped_with_them"] == 2
+    assert report["tracking_counts"]["left_knee"]["num_objects"] == 2
     assert report["tracking_counts"]["left_knee"]["num_false_positives"] == 1
+    assert report["tracking_counts"]["nose"]["num_false_positives"] == 1
 
 
 def test_prediction_frames_unknown_to_the_ground_truth_raise(tmp_path):
     scene = two_people_three_frames()
     predictions = predictions_for(scene)
-    predictions["seq"][0]["name"] = "images/elsewhere/000000.jpg"
+    predictions["seq"][0]["name"] = "images/elsewhere/000009.jpg"
     with pytest.raises(EvaluationError, match="1 frame\\(s\\) not in the ground truth of sequence 'seq'"):
         run(tmp_path, scene, predictions)
 
@@ -349,7 +385,12 @@ def test_missing_prediction_scores_raise(tmp_path):
     del pred["annotations"][0]["scores"]
     (tmp_path / "pred.json").write_text(json.dumps(pred))
     with pytest.raises(EvaluationError, match="pred.json: a predicted joint in frame .* has no score"):
-        read_sequences(tmp_path / "pred.json", predictions=True)
+        read_sequences(tmp_path / "pred.json", predictions=True, corrected=True)
+    # poseval ranks them last with score -9999; so do the default rules, and say so.
+    (sequence,) = read_sequences(tmp_path / "pred.json", predictions=True).values()
+    assert sequence.frames[0].people[0].scores[0] == -9999
+    assert any("ranked last with score -9999, as poseval does" in warning
+               for warning in sequence.warnings)
 
 
 def test_unreadable_inputs_raise(tmp_path):
@@ -371,10 +412,11 @@ def test_cli_prints_the_table_and_writes_json(tmp_path):
     predictions = predictions_for(scene)
     predictions["seq"][2]["people"][1]["track_id"] = 3
     gt, pred = write(tmp_path / "gt", scene), write(tmp_path / "pred", predictions)
-    result = CliRunner().invoke(staf_eval, ["--gt", str(gt), "--pred", str(pred),
+    result = CliRunner().invoke(staf_eval, ["--gt", str(gt), "--pred", str(pred), "--corrected",
                                             "--json", str(tmp_path / "out.json")])
     assert result.exit_code == 0, result.output
-    lines = result.output.splitlines()
+    lines = result.stdout.splitlines()
+    assert lines.pop(0).startswith("Scored with corrected rules (--corrected)")
     header = "      & Head & Shoulder & Elbow & Wrist & Hip & Knee & Ankle & Total\\\\"
     assert lines[:3] == [
         "Average Precision (AP) metric:", header,

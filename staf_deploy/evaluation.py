@@ -426,6 +426,10 @@ def evaluate_sequences(ground_truth, predictions, tracking=True, corrected=False
         report["ap"] = _grouped(_corrected_average_precision(frames_by_sequence), skip_nan=True)
     else:
         report["ap"] = _grouped(_poseval_average_precision(frames_by_sequence), skip_nan=False)
+        report["warnings"] += [
+            f"{joint} is absent from the ground truth: poseval scores its AP 0 and counts it in "
+            "Total (--corrected leaves it out)"
+            for joint, positives in zip(JOINTS, _positives(frames_by_sequence)) if positives == 0]
     if tracking:
         metrics, counts, tracking_warnings = _tracking_metrics(frames_by_sequence, corrected)
         report["warnings"] += tracking_warnings
@@ -644,15 +648,19 @@ def _match_best_ground_truth_only(gt_people, distances):
     return {int(chosen[gt]): gt for gt in range(len(gt_people)) if kept[gt, chosen[gt]] > 0}
 
 
+def _positives(frames_by_sequence):
+    """Ground-truth joints per joint."""
+    return sum((person.present for frames in frames_by_sequence.values() for pair in frames
+                for person in pair.gt_people), np.zeros(len(JOINTS)))
+
+
 def _detections(frames_by_sequence, corrected):
     """Per joint: scores and true/false labels of the predicted joints in order, and positives."""
     scores = [[] for _ in JOINTS]
     labels = [[] for _ in JOINTS]
-    positives = np.zeros(len(JOINTS))
     match = _match_best_pairs_first if corrected else _match_best_ground_truth_only
     for frames in frames_by_sequence.values():
         for pair in frames:
-            positives += sum((person.present for person in pair.gt_people), np.zeros(len(JOINTS)))
             within = pair.distances <= PCKH_THRESHOLD
             matches = match(pair.gt_people, pair.distances) if pair.gt_people and pair.pred_people else {}
             for pred_index, person in enumerate(pair.pred_people):
@@ -660,7 +668,7 @@ def _detections(frames_by_sequence, corrected):
                 for joint in np.flatnonzero(person.present):
                     scores[joint].append(person.scores[joint])
                     labels[joint].append(gt_index is not None and within[gt_index, pred_index, joint])
-    return scores, labels, positives
+    return scores, labels, _positives(frames_by_sequence)
 
 
 def _corrected_average_precision(frames_by_sequence):

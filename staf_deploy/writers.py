@@ -11,7 +11,10 @@ import re
 import shutil
 import tempfile
 
-from .skeletons import POSETRACK18_KEYPOINTS, POSETRACK18_SKELETON
+import numpy as np
+
+from .evaluation import HEAD_BOX_RULE, POSEVAL_SEQUENCE_TYPES, derived_head_box
+from .skeletons import POSETRACK17_JOINTS, POSETRACK18_KEYPOINTS, POSETRACK18_SKELETON
 
 FORMATS = ("json", "posetrack18", "openpose")
 
@@ -212,12 +215,17 @@ def _dumps(value):
 
 
 class PoseTrack18Writer(_TextFileWriter):
-    """COCO-style PoseTrack 2018 JSON, as the PoseTrack evaluation (poseval) reads it.
+    """COCO-style PoseTrack 2018 JSON that the official evaluator (poseval) reads unchanged.
 
-    poseval finds the sequence and frame number from each image's file_name, so it is
-    "{sequence}/{frame:06d}.jpg" with the sequence named after the video (for PoseTrack data,
-    e.g. "000342_mpii_test"). Annotations are streamed to disk; only the small per-frame image
-    records are kept until close(), which needs the frame total for their "nframes".
+    poseval takes the sequence from the folder of each image's file_name, which must be
+    PoseTrack-style, "NNNNNN_mpii_...": a video named so keeps its name, any other is called
+    "000000_mpii_{video name}". Images are "images/{sequence}/{frame:06d}.jpg" with poseval's
+    numeric ids (frame_id = id = T SSSSSS FFFF: source type, sequence number, frame). Keypoints
+    are in PoseTrack's 17 slots with its names in "categories". Every person gets a square
+    "bbox_head" derived from its keypoints (evaluation.derived_head_box), flagged with
+    "bbox_head_derived"; a person whose keypoints give none (fewer than two distinct PoseTrack
+    joints) is left out, and "info" counts them. Annotations are streamed to disk; only the
+    small per-frame image records are kept until close(), which needs the frame total.
     """
 
     def __init__(self, path, video_info, skeleton, sequence_name=None):
@@ -226,37 +234,50 @@ class PoseTrack18Writer(_TextFileWriter):
         self._slot_sources = list(skeleton["posetrack18_map"])
         if len(self._slot_sources) != len(POSETRACK18_KEYPOINTS):
             raise ValueError("skeleton['posetrack18_map'] must have one entry per PoseTrack 2018 slot")
-        self._sequence = sequence_name or _sequence_name(video_info["path"])
-        number = re.match(r"\d+", self._sequence)
-        self._vid_number = int(number.group()) if number else 0
-        self._vid_id = number.group() if number else self._sequence
+        self._sequence = _posetrack_sequence_name(sequence_name or _sequence_name(video_info["path"]))
+        number, source = self._sequence.split("_")[:2]
+        self._vid_id = number
+        self._first_frame_id = (POSEVAL_SEQUENCE_TYPES.index(source) + 1) * 10**10 + int(number) * 10**4
         self._images = []
+        self._annotation_count = 0
+        self._left_out = 0
         self._file.write('{"annotations": [')
         self._separator = "\n"
 
     def _write(self, frame_result):
-        image_id = self._vid_number * 10000 + int(frame_result.index)
+        frame_id = self._first_frame_id + int(frame_result.index)
         self._images.append({
-            "id": image_id,
-            "file_name": f"{self._sequence}/{int(frame_result.index):06d}.jpg",
-            "frame_id": image_id,
+            "id": frame_id,
+            "file_name": f"images/{self._sequence}/{int(frame_result.index):06d}.jpg",
+            "frame_id": frame_id,
             "vid_id": self._vid_id,
             "is_labeled": True,
         })
-        for number, person in enumerate(frame_result.people):
+        for person in frame_result.people:
             annotation = self._annotation(person)
-            annotation["image_id"] = image_id
-            annotation["id"] = image_id * 100 + number
+            if annotation is None:
+                self._left_out += 1
+                continue
+            annotation["image_id"] = frame_id
+            annotation["id"] = self._annotation_count
+            self._annotation_count += 1
             self._file.write(self._separator + _dumps(annotation))
             self._separator = ",\n"
 
     def _annotation(self, person):
         keypoints = _checked_keypoints(person, self._keypoint_count)
         flat, scores = [], []
-        for source in self._slot_sources:
+        joints = np.full((len(POSETRACK17_JOINTS), 2), np.nan)
+        for name, source in zip(POSETRACK18_KEYPOINTS, self._slot_sources):
             x, y, confidence = keypoints[source] if source >= 0 else (0.0, 0.0, 0.0)
-            flat += [round(x, 2), round(y, 2), 1 if confidence > 0 else 0]
+            x, y = round(x, 2), round(y, 2)
+            flat += [x, y, 1 if confidence > 0 else 0]
             scores.append(round(confidence, 3))
+            if confidence > 0 and name in POSETRACK17_JOINTS:
+                joints[POSETRACK17_JOINTS.index(name)] = x, y
+        head_box = derived_head_box(joints)
+        if head_box is None:
+            return None
         return {
             "track_id": int(person.id),
             "category_id": 1,
@@ -264,6 +285,8 @@ class PoseTrack18Writer(_TextFileWriter):
             "scores": scores,
             "score": round(float(person.score), 3),
             "bbox": [round(value, 2) for value in person.bbox],
+            "bbox_head": [round(value, 2) for value in head_box],
+            "bbox_head_derived": True,
         }
 
     def _finish(self):
@@ -271,9 +294,21 @@ class PoseTrack18Writer(_TextFileWriter):
             image["nframes"] = len(self._images)
         category = {"id": 1, "name": "person", "supercategory": "person",
                     "keypoints": POSETRACK18_KEYPOINTS, "skeleton": POSETRACK18_SKELETON}
+        info = {"description": "STAF tracks (staf-track --format posetrack18)",
+                "bbox_head": f"derived from the keypoints: {HEAD_BOX_RULE}",
+                "people_left_out_without_head_box": self._left_out}
         images = ",\n".join(_dumps(image) for image in self._images)
-        self._file.write(f'\n], "images": [\n{images}\n], "categories": [{_dumps(category)}]}}\n')
+        self._file.write(f'\n], "images": [\n{images}\n], "categories": [{_dumps(category)}], '
+                         f'"info": {_dumps(info)}}}\n')
         super()._finish()
+
+
+def _posetrack_sequence_name(name):
+    """`name` if it is PoseTrack-style ("NNNNNN_mpii_..."), else "000000_mpii_{name}"."""
+    parts = name.split("_")
+    if len(parts) > 1 and parts[0].isdigit() and parts[1] in POSEVAL_SEQUENCE_TYPES:
+        return name
+    return f"000000_mpii_{name}"
 
 
 def _sequence_name(video_path):

@@ -69,16 +69,21 @@ def test_posetrack18_round_trip_and_mapping(tmp_path):
     assert document["categories"] == [{"id": 1, "name": "person", "supercategory": "person",
                                        "keypoints": POSETRACK18_KEYPOINTS,
                                        "skeleton": POSETRACK18_SKELETON}]
+    # poseval's ids: source type 1 (mpii), sequence 342, frame.
     assert document["images"][1] == {
-        "id": 3420001, "file_name": "000342_mpii_test/000001.jpg", "frame_id": 3420001,
-        "vid_id": "000342", "is_labeled": True, "nframes": 3}
-    assert [image["id"] for image in document["images"]] == [3420000, 3420001, 3420002]
+        "id": 10003420001, "file_name": "images/000342_mpii_test/000001.jpg",
+        "frame_id": 10003420001, "vid_id": "000342", "is_labeled": True, "nframes": 3}
+    assert [image["id"] for image in document["images"]] == [10003420000, 10003420001, 10003420002]
     annotations = document["annotations"]
+    # Track 7 on frame 0 has one PoseTrack joint (right_elbow): no head box, left out.
     assert [(a["image_id"], a["track_id"]) for a in annotations] == [
-        (3420000, 1), (3420000, 7), (3420002, 7)]
-    assert len({a["id"] for a in annotations}) == 3
+        (10003420000, 1), (10003420002, 7)]
+    assert document["info"]["people_left_out_without_head_box"] == 1
+    assert len({a["id"] for a in annotations}) == 2
     first = annotations[0]
     assert first["category_id"] == 1 and first["bbox"] == [0.12, 2.46, 200.0, 100.0]
+    # head_top - head_bottom = (10, 5): a square of side 11.18, flagged as derived.
+    assert first["bbox_head"][2:] == [11.18, 11.18] and first["bbox_head_derived"] is True
     keypoints = np.array(first["keypoints"]).reshape(17, 3)
     slot = POSETRACK18_KEYPOINTS.index
     # BODY_21A: nose is 0, real_neck (19) stands in for head_bottom, top (20) for head_top.
@@ -91,7 +96,7 @@ def test_posetrack18_round_trip_and_mapping(tmp_path):
     assert first["scores"][slot("head_top")] == 0.7
     assert first["scores"][slot("left_ear")] == 0.0
     assert sum(first["keypoints"][2::3]) == 4
-    second_track7 = np.array(annotations[2]["keypoints"]).reshape(17, 3)
+    second_track7 = np.array(annotations[1]["keypoints"]).reshape(17, 3)
     # Ours 4 = right_wrist, 5 = left_shoulder.
     assert second_track7[slot("right_wrist")].tolist() == [40.12, 22.46, 1]
     assert second_track7[slot("left_shoulder")].tolist() == [50.12, 27.46, 1]
@@ -118,7 +123,16 @@ def test_posetrack18_sequence_of_an_image_pattern(tmp_path):
     path = tmp_path / "out.json"
     write_all(PoseTrack18Writer(path, video, SKELETON), FRAMES[:1])
     image = json.loads(path.read_text())["images"][0]
-    assert image["file_name"] == "001001_mpii_test/000000.jpg" and image["id"] == 10010000
+    assert image["file_name"] == "images/001001_mpii_test/000000.jpg" and image["id"] == 10010010000
+
+
+def test_posetrack18_names_any_other_video_posetrack_style(tmp_path):
+    video = dict(VIDEO, path="/videos/cam01.mp4")
+    path = tmp_path / "out.json"
+    write_all(PoseTrack18Writer(path, video, SKELETON), FRAMES[:1])
+    image = json.loads(path.read_text())["images"][0]
+    assert image["file_name"] == "images/000000_mpii_cam01/000000.jpg"
+    assert image["id"] == image["frame_id"] == 10000000000 and image["vid_id"] == "000000"
 
 
 def test_openpose_round_trip(tmp_path):

@@ -176,9 +176,13 @@ class _Reader:
         self.predictions = predictions
         self.corrected = corrected
         self.warnings = []
+        self._warned = set()
 
-    def warn(self, message):
-        if message not in self.warnings:
+    def warn(self, message, kind=None):
+        """Add a warning, once per message, or once per kind where given."""
+        kind = kind or message
+        if kind not in self._warned:
+            self._warned.add(kind)
             self.warnings.append(message)
 
     def coordinate(self, value, frame_name):
@@ -210,7 +214,8 @@ class _Reader:
             return None
         track_id = int(_scalar(track_id))
         if track_id >= POSEVAL_MAX_TRACK_ID:
-            self.warn(f"track id {track_id} is >= {POSEVAL_MAX_TRACK_ID}, which poseval rejects")
+            self.warn(f"track id {track_id} is >= {POSEVAL_MAX_TRACK_ID}, which poseval rejects",
+                      kind="track_id")
         return track_id
 
 
@@ -270,7 +275,7 @@ def _read_coco_style(data, reader):
                                     [], regions)
         if not reader.corrected and image.get("file_name") and not _poseval_reads_name(name):
             reader.warn(f"poseval cannot read this file: file_name {name!r} is not PoseTrack-style "
-                        "('NNNNNN_mpii_.../NNNNNN.jpg')")
+                        "('NNNNNN_mpii_.../NNNNNN.jpg')", kind="file_name")
     for annotation in data["annotations"]:
         if annotation["image_id"] not in frames:
             raise EvaluationError(

@@ -138,7 +138,7 @@ def _document(name, number, frames, with_head_boxes):
             else:
                 annotation["scores"] = scores
             annotations.append(annotation)
-    return {"images": images, "annotations": annotations, "categories": [CATEGORY]}
+    return {"images": images, "annotations": annotations, "categories": [dict(CATEGORY)]}
 
 
 def _head_box(joints):

@@ -150,9 +150,44 @@ def _head_box(joints):
     return [round(centre_x - height * 0.4, 2), round(top, 2), round(height * 0.8, 2), round(height, 2)]
 
 
-def write_case(folder, case, seed):
-    """Write the case's ground truth and predictions under folder/gt and folder/pred."""
+def as_posetrack17(document):
+    """The same sequence as a PoseTrack 2017 annolist document (values wrapped in lists)."""
+    annolist = []
+    for image in document["images"]:
+        rects = []
+        for annotation in document["annotations"]:
+            if annotation["image_id"] != image["id"]:
+                continue
+            points = []
+            for slot, name in enumerate(POSETRACK18_KEYPOINTS):
+                x, y, visible = annotation["keypoints"][3 * slot: 3 * slot + 3]
+                if name in JOINTS and visible:
+                    point = {"id": [JOINTS.index(name)], "x": [x], "y": [y]}
+                    if "scores" in annotation:
+                        point["score"] = [annotation["scores"][slot]]
+                    points.append(point)
+            rect = {"track_id": [annotation["track_id"]], "annopoints": [{"point": points}]}
+            if "bbox_head" in annotation:
+                x, y, width, height = annotation["bbox_head"]
+                rect.update(x1=[x], y1=[y], x2=[x + width], y2=[y + height])
+            rects.append(rect)
+        entry = {"image": [{"name": image["file_name"]}], "annorect": rects,
+                 "is_labeled": [int(image["is_labeled"])]}
+        if "ignore_regions_x" in image:
+            entry["ignore_regions"] = [
+                {"point": [{"x": [x], "y": [y]} for x, y in zip(xs, ys)]}
+                for xs, ys in zip(image["ignore_regions_x"], image["ignore_regions_y"])]
+        annolist.append(entry)
+    return {"annolist": annolist}
+
+
+def write_case(folder, case, seed, layout=None):
+    """Write the case's ground truth and predictions under folder/gt and folder/pred
+    (PoseTrack 2018, or with layout=as_posetrack17 2017)."""
     ground_truth, predictions = make_case(case, seed)
+    if layout:
+        ground_truth = {name: layout(document) for name, document in ground_truth.items()}
+        predictions = {name: layout(document) for name, document in predictions.items()}
     return write_documents(folder / "gt", ground_truth), write_documents(folder / "pred", predictions)
 
 

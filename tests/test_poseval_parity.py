@@ -55,6 +55,13 @@ def test_default_rules_give_poseval_numbers(tmp_path, case, seed):
     assert report["warnings"] == expected_warnings
 
 
+@pytest.mark.parametrize("case", ["everything", "overlap"])
+def test_default_rules_give_poseval_numbers_on_posetrack17_files(tmp_path, case):
+    gt, pred = fixtures.write_case(tmp_path, case, 0, layout=fixtures.as_posetrack17)
+    reference = fixtures.run_poseval(gt, pred, tmp_path / "poseval")
+    assert_same_figures(fixtures.staf_figures(evaluate(gt, pred)), reference, f"{case} 2017")
+
+
 @pytest.mark.parametrize("case, metric, direction", [
     ("noise", "motp", +1),           # MOTP from the matches only, not every event
     ("empty_frames", "ap", -1),      # predictions on an empty ground-truth frame are false

@@ -156,7 +156,7 @@ def _read_sequence_file(path, predictions, corrected):
         sequence.frames = list(read(data, reader))
     except EvaluationError as error:
         raise EvaluationError(f"{path}: {error}") from None
-    except (KeyError, IndexError, TypeError, ValueError, AttributeError) as error:
+    except (KeyError, IndexError, TypeError, ValueError, AttributeError, OverflowError) as error:
         raise EvaluationError(
             f"{path} is not valid {layout} JSON ({type(error).__name__}: {error})") from None
     names = [frame.name for frame in sequence.frames]
@@ -188,7 +188,7 @@ class _Reader:
     def coordinate(self, value, frame_name):
         number = float(_scalar(value))
         if not np.isfinite(number):
-            raise EvaluationError(f"a keypoint in frame {frame_name!r} has coordinate {number}")
+            raise EvaluationError(f"a keypoint or head box in frame {frame_name!r} has coordinate {number}")
         return number
 
     def score(self, value, frame_name):
@@ -221,7 +221,7 @@ class _Reader:
 
 def _read_annolist(data, reader):
     for entry in data["annolist"]:
-        name = entry["image"][0]["name"]
+        name = _image_name(entry["image"][0]["name"])
         people = []
         rects = entry.get("annorect") or []
         for rect in rects:
@@ -237,7 +237,7 @@ def _read_annolist(data, reader):
             head_box = [rect.get(key) for key in ("x1", "y1", "x2", "y2")]
             head_size = float("nan")
             if None not in head_box and [] not in head_box:
-                x1, y1, x2, y2 = (float(_scalar(value)) for value in head_box)
+                x1, y1, x2, y2 = (reader.coordinate(value, name) for value in head_box)
                 head_size = _head_size(x1, y1, x2, y2)
             people.append(Pose(reader.track_id(rect), joints, scores, head_size))
         regions = [
@@ -246,6 +246,12 @@ def _read_annolist(data, reader):
         ]
         labelled = bool(_scalar(entry.get("is_labeled", [1])))
         yield Frame(name, None, labelled, people, regions, listed=len(rects))
+
+
+def _image_name(name):
+    if not isinstance(name, str):
+        raise EvaluationError(f"an image name is {name!r}, not a string")
+    return name
 
 
 def _joint_id(value, frame_name):
@@ -262,7 +268,7 @@ def _read_coco_style(data, reader):
     slot_joints = _slot_joints(data.get("categories"), reader)
     frames = {}
     for image in data["images"]:
-        name = image.get("file_name") or str(image["frame_id"])
+        name = _image_name(image.get("file_name") or str(image["frame_id"]))
         frame_id = image.get("frame_id")
         regions = [
             np.column_stack([np.asarray(xs, float), np.asarray(ys, float)])
@@ -295,7 +301,7 @@ def _read_coco_style(data, reader):
             scores[joint] = reader.score(score, frame.name)
         head_size = float("nan")
         if annotation.get("bbox_head"):
-            x, y, width, height = (float(value) for value in annotation["bbox_head"])
+            x, y, width, height = (reader.coordinate(value, frame.name) for value in annotation["bbox_head"])
             head_size = _head_size(x, y, x + width, y + height)
         frame.people.append(Pose(reader.track_id(annotation), joints, scores, head_size,
                                  bool(annotation.get("bbox_head_derived"))))

@@ -25,7 +25,7 @@ REPO = Path(__file__).resolve().parents[1]
 POSEVAL_ROOT = REPO.parent / "shared" / "reference" / "poseval"
 CATEGORY = {"id": 1, "name": "person", "supercategory": "person", "keypoints": POSETRACK18_KEYPOINTS}
 CASES = ("noise", "misses", "false_positives", "id_switches", "ties", "empty_frames", "overlap",
-         "unlabelled", "absent_joints", "ignore_regions", "everything")
+         "unlabelled", "skipped_frames", "absent_joints", "ignore_regions", "everything")
 FRAMES = 8
 SEQUENCES = 3
 
@@ -64,15 +64,18 @@ def _sequence(rng, damages):
         velocities[1] = velocities[0]
     scale = rng.uniform(0.8, 1.2, people)
     switch_frame = int(rng.integers(2, FRAMES - 1))
+    numbers = np.arange(FRAMES)
+    if "skipped_frames" in damages:  # frames 1 to 4 apart, as where a video's frames were dropped
+        numbers = np.cumsum(rng.integers(1, 5, FRAMES)) - 1
     gt_frames, pred_frames = [], []
-    for index in range(FRAMES):
+    for index, number in enumerate(numbers):
         labelled = not ("unlabelled" in damages and index % 2 == 1)
         ignore = []
         if "ignore_regions" in damages and index % 3 == 0:
             ignore = [[(0, 0), (160, 0), (160, 480), (0, 480)]]  # the left edge of the image
         gt_people, pred_people = [], []
         for person in range(people):
-            centre = starts[person] + index * velocities[person]
+            centre = starts[person] + number * velocities[person]
             joints = {name: tuple(centre + scale[person] * np.array(offset))
                       for name, offset in _BODY.items()}
             if "absent_joints" in damages:
@@ -94,8 +97,9 @@ def _sequence(rng, damages):
         if not labelled:
             gt_people = []
         pred_people = [person for person in pred_people if person is not None]
-        gt_frames.append({"labelled": labelled, "ignore": ignore, "people": gt_people})
-        pred_frames.append({"labelled": True, "ignore": [], "people": pred_people})
+        gt_frames.append({"number": int(number), "labelled": labelled, "ignore": ignore,
+                          "people": gt_people})
+        pred_frames.append({"number": int(number), "labelled": True, "ignore": [], "people": pred_people})
     return gt_frames, pred_frames
 
 
@@ -116,10 +120,11 @@ def _prediction(rng, track_id, joints, damages, switched, people):
 
 def _document(name, number, frames, with_head_boxes):
     images, annotations = [], []
-    for index, frame in enumerate(frames):
-        frame_id = 10**10 + (100 + number) * 10**4 + index
+    for frame in frames:
+        frame_id = 10**10 + (100 + number) * 10**4 + frame["number"]
         image = {"id": frame_id, "frame_id": frame_id, "vid_id": f"{100 + number:06d}",
-                 "file_name": f"images/val/{name}/{index:06d}.jpg", "is_labeled": frame["labelled"],
+                 "file_name": f"images/val/{name}/{frame['number']:06d}.jpg",
+                 "is_labeled": frame["labelled"],
                  "nframes": len(frames)}
         if frame["ignore"]:
             image["ignore_regions_x"] = [[float(x) for x, _ in region] for region in frame["ignore"]]

@@ -56,6 +56,9 @@ def point_id(value):
     (point_id(15), "has id 15"),
     (point_id(2.5), "has id 2.5"),
     (lambda document: document["annotations"][0].update(keypoints=[1, 2]), "is not valid PoseTrack 2018"),
+    (lambda document: document["annotations"][0].update(track_id=float("inf")), "OverflowError"),
+    (lambda document: document["annotations"][0]["keypoints"].__setitem__(0, float("nan")),
+     "has coordinate nan"),
     (lambda document: document["images"][0].update(id=document["images"][1]["id"]), "appears twice"),
 ])
 def test_bad_predictions_give_one_line(tmp_path, damage, message):
@@ -65,6 +68,15 @@ def test_bad_predictions_give_one_line(tmp_path, damage, message):
     assert result.exit_code == 2, result.output
     (line,) = result.stderr.strip().splitlines()
     assert line.startswith("Error: ") and re.search(message, line), line
+
+
+def test_a_nan_head_box_gives_one_line(tmp_path):
+    _, ground_truth, predictions = one_sequence()
+    ground_truth["annotations"][0]["bbox_head"][2] = float("nan")
+    result = staf_eval_lines(tmp_path, ground_truth, predictions)
+    assert result.exit_code == 2
+    (line,) = result.stderr.strip().splitlines()
+    assert "gt.json: a keypoint or head box in frame" in line and "coordinate nan" in line
 
 
 def test_json_nested_100000_deep_gives_one_line(tmp_path):

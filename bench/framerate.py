@@ -8,8 +8,8 @@ gives the STAF ids. The same per-frame decoded poses also go to the two baseline
 Ground truth: none exists for these clips, so the pseudo-ground-truth is Model I tracked by
 STAF at the full frame rate and a larger input height; for a subsampled run it is restricted to
 the kept frames. Both are written as PoseTrack 2018 JSON and scored by staf_deploy.evaluation
-(what staf-eval prints), which derives each pseudo-ground-truth person's head box from its
-keypoints. Note the bias: the pseudo-ground-truth ids come from STAF's own tracker.
+under its corrected rules (what `staf-eval --corrected` prints), which derives each
+pseudo-ground-truth person's head box from its keypoints. Note the bias: the pseudo-ground-truth ids come from STAF's own tracker.
 
     python bench/framerate.py [MODEL.onnx ...] [--gt-model I.onnx] [--quick] [--json F]
 """
@@ -99,7 +99,8 @@ def score(gt_results, results, video_info, card, folder):
     gt_path, pred_path = Path(folder) / "gt.json", Path(folder) / "pred.json"
     write_posetrack([r for r in gt_results if r.index in kept], gt_path, video_info, card)
     write_posetrack(results, pred_path, video_info, card)
-    report = evaluate(gt_path, pred_path)
+    # --corrected rules: poseval's would score COCO-18's absent head_top as AP 0 in Total.
+    report = evaluate(gt_path, pred_path, corrected=True)
     counts = report["tracking_counts"]
     return {"mota": report["mota"]["groups"]["Total"], "ap": report["ap"]["groups"]["Total"],
             "precision": report["precision"]["groups"]["Total"],

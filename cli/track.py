@@ -77,6 +77,7 @@ def run(video_path, output, model, provider, precision, height, multi_scale, out
     from tqdm import tqdm
 
     from staf_deploy.pipeline import Tracker
+    from staf_deploy.prefetch import prefetched
     from staf_deploy.render import OverlayWriter
     from staf_deploy.tracks import TrackerOptions
     from staf_deploy.video import VideoError, open_video
@@ -106,7 +107,8 @@ def run(video_path, output, model, provider, precision, height, multi_scale, out
         bar = tqdm(total=total, unit="frame", disable=quiet or not sys.stderr.isatty(),
                    desc=Path(video_path).name, dynamic_ncols=True)
         tracker.reset()
-        for index, time_s, frame in source.frames(start=start, max_frames=max_frames):
+        frames = prefetched(source.frames(start=start, max_frames=max_frames))
+        for index, time_s, frame in frames:
             result = tracker.track_frame(frame, index, time_s)
             writer.write(result)
             if overlay is not None:

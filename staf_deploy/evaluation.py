@@ -252,6 +252,8 @@ def _check_unique_track_ids(frame, path):
 
 def evaluate(gt_path, pred_path, tracking=True):
     """Read ground truth and predictions (files or folders) and evaluate them; see evaluate_sequences."""
+    if tracking:
+        _import_motmetrics()  # a missing extra fails now, not after reading every file
     ground_truth = read_sequences(gt_path)
     predictions = read_sequences(pred_path, predictions=True)
     if Path(gt_path).is_file() and Path(pred_path).is_file():
@@ -452,8 +454,18 @@ def average_precision(scores, labels, positives):
     return float(100 * np.sum((recall[steps + 1] - recall[steps]) * precision[steps + 1]))
 
 
+def _import_motmetrics():
+    try:
+        import motmetrics
+    except ImportError as error:  # the `eval` extra: the tracking runtime does not need it
+        raise EvaluationError(
+            f"the tracking metrics need motmetrics and pandas ({error}): "
+            "pip install 'staf[eval]', or pass --no-tracking for AP only") from None
+    return motmetrics
+
+
 def _tracking_metrics(frames_by_sequence):
-    import motmetrics
+    motmetrics = _import_motmetrics()
 
     counted = ("num_objects", "num_misses", "num_switches", "num_false_positives", "num_detections")
     counts = {name: np.zeros(len(JOINTS)) for name in counted}

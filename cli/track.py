@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-FORMATS = ("json", "posetrack18", "openpose")
+FORMATS = ("json", "posetrack18", "openpose", "jsonl")
 
 
 def _one_line_warnings(message, category, filename, lineno, file=None, line=None):
@@ -17,9 +17,10 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
-@click.argument("video", type=click.Path(path_type=Path))
-@click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
-              help="Where to write the tracks (a directory for --format openpose).")
+@click.argument("video")
+@click.option("-o", "--output", type=click.Path(path_type=Path, allow_dash=True), required=True,
+              help="Where to write the tracks (a directory for --format openpose; - for "
+              "standard output with --format jsonl).")
 @click.option("--model", type=click.Path(path_type=Path), default=None,
               help="STAF step graph (.onnx). Default: the shipped Model II-B.")
 @click.option("--provider", type=click.Choice(["auto", "cpu", "cuda"]), default="auto",
@@ -30,7 +31,8 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
               help="Average the fields at 2x, 1x and 0.5x the height (the paper's MS; ~5x slower).")
 @click.option("--format", "output_format", type=click.Choice(FORMATS), default="json",
               show_default=True, help="json: one document; posetrack18: COCO-style PoseTrack "
-              "2018; openpose: one file per frame as OpenPose's --write_json.")
+              "2018; openpose: one file per frame as OpenPose's --write_json; jsonl: a header "
+              "line, then one line per frame, each written as soon as it is tracked.")
 @click.option("--render", type=click.Path(path_type=Path), default=None,
               help="Also write an overlay video (skeletons coloured by id) to this .mp4.")
 @click.option("--start", type=click.IntRange(0), default=0, show_default=True,
@@ -41,22 +43,49 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
               help="Frames a lost track is kept to be matched again (0: drop at once).")
 @click.option("--no-shot-detection", is_flag=True,
               help="Never reset the recurrent state and tracks at a detected shot change.")
+@click.option("--duration", type=click.FloatRange(0, min_open=True), default=None,
+              help="Live sources: stop after this many seconds.")
+@click.option("--retry-for", type=click.FloatRange(0), default=10.0, show_default=True,
+              help="Live sources: seconds to keep reopening a stream that stalls or drops.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def main(video, output, model, provider, height, multi_scale, output_format, render, start,
-         max_frames, occlusion_memory, no_shot_detection, quiet):
-    """Track the 2D pose of everyone in VIDEO and write the tracks to OUTPUT."""
+         max_frames, occlusion_memory, no_shot_detection, quiet, duration, retry_for):
+    """Track the 2D pose of everyone in VIDEO and write the tracks to OUTPUT.
+
+    VIDEO is a file, a camera index (0) or a stream URL (rtsp://, http://, https://, ...).
+    A live source is read without falling behind: the tracker always takes the newest frame
+    and the others are counted as dropped. It runs until --max-frames, --duration, Ctrl-C
+    (exit 0), or until the stream is lost for --retry-for seconds (exit 1); with --format
+    jsonl the lines already written are kept in every case.
+    """
     warnings.showwarning = _one_line_warnings
+    from staf_deploy.live import is_live
     from staf_deploy.step import ModelError
     from staf_deploy.video import VideoError
-    from staf_deploy.writers import OutputError
+    from staf_deploy.writers import OutputClosed, OutputError
 
+    live = is_live(video)
+    if str(output) == "-" and output_format != "jsonl":
+        raise click.UsageError("-o - (standard output) needs --format jsonl")
+    if live and start:
+        raise click.UsageError("--start does not apply to a live source")
+    if duration is not None and not live:
+        raise click.UsageError("--duration applies to live sources only (use --max-frames)")
     try:
-        summary = run(video, output, model, provider, height, multi_scale, output_format,
-                      render, start, max_frames, occlusion_memory, no_shot_detection, quiet)
+        if live:
+            summary = run_live(video, output, model, provider, height, multi_scale,
+                               output_format, render, max_frames, duration, retry_for,
+                               occlusion_memory, no_shot_detection, quiet)
+        else:
+            summary = run(video, output, model, provider, height, multi_scale, output_format,
+                          render, start, max_frames, occlusion_memory, no_shot_detection, quiet)
+    except OutputClosed:  # e.g. piped into `head`: not an error, nothing more to do
+        summary = "stopped: the output was closed by its reader"
     except (ModelError, VideoError, OutputError) as error:
         raise click.ClickException(str(error)) from None
     except KeyboardInterrupt:
-        raise click.ClickException("interrupted; no output written") from None
+        raise click.ClickException("interrupted; " + (
+            "the lines written are kept" if output_format == "jsonl" else "no output written")) from None
     click.echo(summary, err=True)
 
 
@@ -72,7 +101,8 @@ def run(video_path, output, model, provider, height, multi_scale, output_format,
     from staf_deploy.video import VideoError, open_video
     from staf_deploy.writers import check_writable, make_writer
 
-    check_writable(output, directory=output_format == "openpose")
+    if str(output) != "-":
+        check_writable(output, directory=output_format == "openpose")
     if render is not None:
         check_writable(render)
     source = open_video(video_path)
@@ -112,6 +142,73 @@ def run(video_path, output, model, provider, height, multi_scale, output_format,
     return (f"{frames_done} frames, {statistics.mean(people_per_frame):.1f} people per frame, "
             f"{len(tracks)} tracks, {frames_done / elapsed:.1f} fps; wrote {output}"
             + (f" and {render}" if render is not None else ""))
+
+
+def run_live(source_name, output, model, provider, height, multi_scale, output_format, render,
+             max_frames, duration, retry_for, occlusion_memory, no_shot_detection, quiet):
+    """Track a camera or stream: the newest frame each time; the summary says what was dropped."""
+    from dataclasses import replace
+
+    from tqdm import tqdm
+
+    from staf_deploy.live import open_live
+    from staf_deploy.pipeline import Tracker
+    from staf_deploy.render import OverlayWriter
+    from staf_deploy.tracks import TrackerOptions
+    from staf_deploy.writers import OutputClosed, check_writable, make_writer
+
+    if str(output) != "-":
+        check_writable(output, directory=output_format == "openpose")
+    if render is not None:
+        check_writable(render)
+    options = TrackerOptions()
+    if occlusion_memory is not None:
+        options = replace(options, max_missing=occlusion_memory)
+    tracker = Tracker(model, provider=provider, height=height, multi_scale=multi_scale,
+                      options=options, detect_shots=not no_shot_detection)
+    source = open_live(source_name, retry_for=retry_for)  # after the model: streams wait for no one
+    card = tracker.card
+    model_info = {"name": card["name"], "type": card["model_type"], "topology": card["topology"]}
+    writer = make_writer(output_format, output, source.info(), model_info, card["skeleton"])
+    overlay = OverlayWriter(render, source.fps or 25.0, source.width, source.height,
+                            card["skeleton"]) if render is not None else None
+    tracks, frames_done, ended = set(), 0, None
+    started = time.perf_counter()
+    with writer, (overlay or contextlib.nullcontext()):
+        bar = tqdm(total=max_frames, unit="frame", disable=quiet or not sys.stderr.isatty(),
+                   desc=source_name, dynamic_ncols=True)
+        tracker.reset()
+        frames = source.frames(max_frames=max_frames, duration=duration)
+        try:
+            for index, time_s, frame in frames:
+                result = tracker.track_frame(frame, index, time_s)
+                result.wall_time = source.wall_start + time_s
+                writer.write(result)
+                if overlay is not None:
+                    overlay.write(frame, result)
+                tracks.update(person.id for person in result.people)
+                frames_done += 1
+                bar.update(1)
+                bar.set_postfix(people=len(result.people), dropped=source.dropped, refresh=False)
+        except KeyboardInterrupt:
+            ended = "stopped"  # the ordinary way to end a live run
+        except OutputClosed:
+            ended = "output closed by its reader"
+        finally:
+            frames.close()  # stops the reader thread
+        bar.close()
+    elapsed = time.perf_counter() - started
+    summary = (f"{source_name}: {frames_done} frames tracked in {elapsed:.1f} s "
+               f"({frames_done / elapsed:.1f} fps), {len(tracks)} tracks; {source.report()}"
+               f"{'; ' + ended if ended else ''}; wrote {output}"
+               + (f" and {render}" if render is not None else ""))
+    if source.lost and ended is None:
+        raise LiveSourceLost(f"{summary}; {source.lost}")
+    return summary
+
+
+class LiveSourceLost(click.ClickException):
+    """The stream ended and could not be reopened: exit status 1, the summary in one line."""
 
 
 if __name__ == "__main__":

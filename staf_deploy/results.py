@@ -27,3 +27,4 @@ class FrameResult:
     index: int  # frame number in the video, counting from 0
     time: float  # seconds from the start of the video
     people: list = field(default_factory=list)  # list[Person]
+    wall_time: float | None = None  # Unix seconds when a live frame was captured; None for files

@@ -3,17 +3,20 @@
 Every output appears atomically: it is written to a temporary file (or directory) beside the
 target and renamed into place on close(), so a run that fails or is interrupted leaves nothing
 behind, not even a half-written file, and never clobbers an earlier result with a partial one.
+The exception is JSON Lines, streamed as it goes, a whole line at a time (JsonLinesWriter).
 """
 
 import json
 import os
 import re
 import shutil
+import signal
+import sys
 import tempfile
 
 from .skeletons import POSETRACK18_KEYPOINTS, POSETRACK18_SKELETON
 
-FORMATS = ("json", "posetrack18", "openpose")
+FORMATS = ("json", "posetrack18", "openpose", "jsonl")
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -163,28 +166,40 @@ class JsonWriter(_TextFileWriter):
     def __init__(self, path, video_info, model_info, skeleton):
         super().__init__(path)
         self._keypoint_count = len(skeleton["keypoints"])
-        header = {
-            "video": {key: video_info[key] for key in ("path", "width", "height", "fps", "frame_count")},
-            "model": {key: model_info[key] for key in ("name", "type", "topology")},
-            "keypoints": list(skeleton["keypoints"]),
-            "skeleton": [list(limb) for limb in skeleton["limbs"]],
-        }
+        header = _tracks_header(video_info, model_info, skeleton)
         # The header object, left open ("}" cut off) for the frames array that follows.
         self._file.write(_dumps(header)[:-1] + ', "frames": [')
         self._separator = "\n"
 
     def _write(self, frame_result):
-        frame = {
-            "index": int(frame_result.index),
-            "time": round(float(frame_result.time), 3),
-            "people": [_person_json(person, self._keypoint_count) for person in frame_result.people],
-        }
+        frame = _frame_json(frame_result, self._keypoint_count)
         self._file.write(self._separator + _dumps(frame))
         self._separator = ",\n"
 
     def _finish(self):
         self._file.write("\n]}\n")
         super()._finish()
+
+
+def _tracks_header(video_info, model_info, skeleton):
+    """What tracks.json says before its frames (and the first line of JSON Lines)."""
+    return {
+        "video": {key: video_info[key] for key in ("path", "width", "height", "fps", "frame_count")},
+        "model": {key: model_info[key] for key in ("name", "type", "topology")},
+        "keypoints": list(skeleton["keypoints"]),
+        "skeleton": [list(limb) for limb in skeleton["limbs"]],
+    }
+
+
+def _frame_json(frame_result, keypoint_count):
+    frame = {
+        "index": int(frame_result.index),
+        "time": round(float(frame_result.time), 3),
+        "people": [_person_json(person, keypoint_count) for person in frame_result.people],
+    }
+    if frame_result.wall_time is not None:
+        frame["wall_time"] = round(float(frame_result.wall_time), 3)
+    return frame
 
 
 def _person_json(person, keypoint_count):
@@ -311,6 +326,85 @@ class OpenPoseWriter(TrackWriter):
             os.fsync(file.fileno())
 
 
+class OutputClosed(OutputError):
+    """Whoever reads the output (the other end of a pipe) has gone away."""
+
+
+# Held off while a line is written, so that an interrupted run never leaves half a line.
+_HELD_SIGNALS = {getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
+                 if hasattr(signal, name)}
+
+
+class JsonLinesWriter(TrackWriter):
+    """JSON Lines, streamed: a header line, then one line per frame, each out as soon as it is made.
+
+    The header is tracks.json's (video, model, keypoints, skeleton) with "live": true for a live
+    source; each frame line is one of tracks.json's `frames`, with "wall_time" (Unix seconds at
+    capture) for a live source. Unlike the other formats the output is not held back until the
+    end, so a pipe or `tail -f` sees every frame as it is tracked: each line goes out in one
+    write with SIGINT/SIGTERM/SIGHUP held off, so an interrupted run leaves only whole lines, and
+    they are kept (close() and abort() alike). `path` "-" is standard output.
+    """
+
+    def __init__(self, path, video_info, model_info, skeleton):
+        super().__init__(output=None)
+        self._keypoint_count = len(skeleton["keypoints"])
+        self._to_stdout = os.fspath(path) == "-"
+        if self._to_stdout:
+            try:
+                sys.stdout.flush()  # whatever was printed before comes first
+                self._fd = sys.stdout.fileno()
+            except (AttributeError, OSError, ValueError):  # io.UnsupportedOperation is both
+                raise OutputError("standard output is not a file here; give -o a path") from None
+        else:
+            check_writable(path)
+            self._path = os.path.abspath(os.fspath(path))
+            try:
+                self._fd = os.open(self._path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+            except OSError as error:
+                raise OutputError(f"cannot write {self._path}: {error.strerror}") from None
+        header = _tracks_header(video_info, model_info, skeleton)
+        if video_info.get("live"):
+            header["video"]["live"] = True
+        self._write_line(header)
+
+    def _write(self, frame_result):
+        self._write_line(_frame_json(frame_result, self._keypoint_count))
+
+    def _write_line(self, value):
+        data = memoryview((_dumps(value) + "\n").encode())
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD_SIGNALS) \
+            if hasattr(signal, "pthread_sigmask") else None
+        try:
+            while data:
+                data = data[os.write(self._fd, data):]
+        except BrokenPipeError:
+            raise OutputClosed("the output was closed by its reader") from None
+        except OSError as error:
+            raise OutputError(f"cannot write {self._name()}: {error.strerror}") from None
+        finally:
+            if held is not None:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+    def _name(self):
+        return "standard output" if self._to_stdout else self._path
+
+    def close(self):
+        if self._open:
+            self._open = False
+            if not self._to_stdout:
+                try:
+                    os.fsync(self._fd)
+                finally:
+                    os.close(self._fd)
+
+    def abort(self):
+        if self._open:
+            self._open = False
+            if not self._to_stdout:
+                os.close(self._fd)
+
+
 def make_writer(format, path, video_info, model_info, skeleton):
     """The writer for `format` (one of FORMATS); `path` is a file, or a directory for openpose.
 
@@ -323,4 +417,6 @@ def make_writer(format, path, video_info, model_info, skeleton):
         return PoseTrack18Writer(path, video_info, skeleton)
     if format == "openpose":
         return OpenPoseWriter(path, video_info, skeleton)
+    if format == "jsonl":
+        return JsonLinesWriter(path, video_info, model_info, skeleton)
     raise ValueError(f"unknown output format {format!r}; expected one of {FORMATS}")

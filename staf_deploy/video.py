@@ -97,7 +97,7 @@ class VideoSource:
 def open_video(path):
     """Open a video file (or an image-sequence pattern such as dir/%06d.jpg) and check it decodes."""
     path = os.fspath(path)
-    if "%" not in path:
+    if "%" not in path and "://" not in path:  # a URL (http://host/clip.mp4) is not on disk
         if not os.path.exists(path):
             raise VideoError(f"{path}: no such file")
         if os.path.isdir(path):

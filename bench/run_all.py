@@ -3,7 +3,8 @@
 Runs, one after the other: bench/step_latency.py (network step alone), bench/end_to_end.py
 (staf-track's pipeline and its split), bench/decoder_scaling.py's measure over 1 to 40 people,
 bench/framerate.py (accuracy against frame rate, STAF against two baselines) and
-bench/memory.py (peak RSS of a 1,000-frame run). Each prints its figures as it goes; at the end
+bench/memory.py (peak RSS of a 1,000-frame run), and bench/live.py (live mode over a served stream,
+where ffmpeg is installed). Each prints its figures as it goes; at the end
 docs/BENCHMARKS.md (tables), docs/*.png (plots) and docs/benchmarks.json (every figure) are
 written. Every number in them comes from this run.
 
@@ -15,6 +16,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -29,6 +31,7 @@ sys.path.insert(0, str(BENCH))
 sys.path.insert(0, str(REPO))
 import end_to_end  # noqa: E402
 import framerate  # noqa: E402
+import live  # noqa: E402
 import memory  # noqa: E402
 from decoder_scaling import measure as measure_decoder  # noqa: E402
 from staf_models import DEFAULT_MODEL  # noqa: E402
@@ -37,9 +40,11 @@ MODELS = [REPO / "models" / f"staf-{m}-B-coco18.onnx" for m in ("I", "II", "III"
 VIDEO = REPO.parent / "shared" / "data" / "vtest.avi"
 PEOPLE = (1, 2, 5, 10, 15, 20, 25, 30, 35, 40)
 FULL = {"step_steps": 40, "step_warmup": 5, "e2e_frames": 150, "e2e_warmup": 5,
-        "decoder_frames": 60, "decoder_warmup": 10, "memory_frames": 1000, "memory_every": 100}
+        "decoder_frames": 60, "decoder_warmup": 10, "memory_frames": 1000, "memory_every": 100,
+        "live_seconds": 30}
 QUICK = {"step_steps": 5, "step_warmup": 2, "e2e_frames": 20, "e2e_warmup": 3,
-         "decoder_frames": 10, "decoder_warmup": 3, "memory_frames": 300, "memory_every": 100}
+         "decoder_frames": 10, "decoder_warmup": 3, "memory_frames": 300, "memory_every": 100,
+         "live_seconds": 5}
 PART_LABELS = {"decode": "video decode", "network": "network step",
                "decoder_tracker": "decoder + tracker", "other": "other"}
 
@@ -114,6 +119,8 @@ def main():
         ("memory", lambda: memory.run(args.memory_model, VIDEO, settings["memory_frames"],
                                       settings["memory_every"])),
     ]
+    if shutil.which("ffmpeg"):  # it serves the live stream
+        sections.append(("live", lambda: live.run(settings["live_seconds"], [None])))
     started = time.perf_counter()
     for name, section in sections:
         print(f"\n== {name}", flush=True)
@@ -249,6 +256,8 @@ def markdown(figures):
     parts += decoder_section(figures["decoder_scaling"], settings)
     parts += framerate_section(figures["framerate"])
     parts += memory_section(figures["memory"])
+    if "live" in figures:
+        parts += live.section(figures["live"])
     return "\n".join(parts) + "\n"
 
 

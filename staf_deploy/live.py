@@ -48,16 +48,16 @@ def _open_capture(source):
     return None, None
 
 
-def _open_with_retries(source, retry_for, stopped=lambda: False):
-    """(capture, first frame, attempts) or (None, None, attempts) after retry_for seconds."""
+def _open_with_retries(source, retry_for, stop):
+    """(capture, first frame, attempts), or (None, None, attempts) after retry_for seconds or
+    once the threading.Event `stop` is set."""
     deadline = time.monotonic() + retry_for
     delay, attempts = FIRST_RETRY_DELAY, 0
     while True:
         attempts += 1
         capture, frame = _open_capture(source)
-        if capture is not None or stopped() or time.monotonic() + delay > deadline:
+        if capture is not None or time.monotonic() + delay > deadline or stop.wait(delay):
             return capture, frame, attempts
-        time.sleep(delay)
         delay = min(2 * delay, MAX_RETRY_DELAY)
 
 
@@ -160,8 +160,7 @@ class LiveSource:
 
     def _reconnect(self, last_frame_at):
         remaining = self.retry_for - (time.monotonic() - last_frame_at)
-        capture, first, attempts = _open_with_retries(self.path, max(remaining, 0.0),
-                                                      self._stop.is_set)
+        capture, first, attempts = _open_with_retries(self.path, max(remaining, 0.0), self._stop)
         if capture is not None:
             self.reconnects += 1
             return _Primed(capture, first)
@@ -193,7 +192,7 @@ def open_live(source, retry_for=10.0):
     """Open a camera index or stream URL, retrying for up to retry_for seconds; VideoError if not."""
     source = str(source)
     _quiet_ffmpeg()
-    capture, first_frame, attempts = _open_with_retries(source, retry_for)
+    capture, first_frame, attempts = _open_with_retries(source, retry_for, threading.Event())
     if capture is None:
         what = f"camera {source}" if source.isdigit() else source
         raise VideoError(f"{what}: cannot open, or no frame came ({attempts} attempt"

@@ -16,7 +16,8 @@ import tempfile
 
 from .skeletons import POSETRACK18_KEYPOINTS, POSETRACK18_SKELETON
 
-FORMATS = ("json", "posetrack18", "openpose", "jsonl")
+FORMATS = ("json", "posetrack18", "openpose")  # written whole or not at all
+STREAMED_FORMATS = ("jsonl",)  # written as they go, a whole line at a time
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -406,7 +407,8 @@ class JsonLinesWriter(TrackWriter):
 
 
 def make_writer(format, path, video_info, model_info, skeleton):
-    """The writer for `format` (one of FORMATS); `path` is a file, or a directory for openpose.
+    """The writer for `format` (one of FORMATS or STREAMED_FORMATS); `path` is a file, or a
+    directory for openpose ("-" for standard output with jsonl).
 
     video_info: {"path", "width", "height", "fps", "frame_count"} (VideoSource.info()).
     model_info: {"name", "type", "topology"}. skeleton: a skeleton dict (skeletons.py).
@@ -419,4 +421,5 @@ def make_writer(format, path, video_info, model_info, skeleton):
         return OpenPoseWriter(path, video_info, skeleton)
     if format == "jsonl":
         return JsonLinesWriter(path, video_info, model_info, skeleton)
-    raise ValueError(f"unknown output format {format!r}; expected one of {FORMATS}")
+    raise ValueError(f"unknown output format {format!r}; expected one of "
+                     f"{FORMATS + STREAMED_FORMATS}")

@@ -75,6 +75,8 @@ def main(inputs, output_dir, output_format, model, provider, height, multi_scale
             records[video] = {**before, "output": outputs[video]}
     failed_before = sum(record["status"] == "failed" for record in records.values())
     todo = [video for video in videos if video not in records]
+    # staf-track's --precision, once it has one: an option above with
+    # _track_choices("precision"), passed on here (see TrackOptions).
     options = TrackOptions(output_format=output_format, model=model, provider=provider,
                            height=height, multi_scale=multi_scale, threads=cpus_per_task)
     if todo:

@@ -393,6 +393,8 @@ def _head_size_from_box(box):
 
 def evaluate(gt_path, pred_path, tracking=True, corrected=False):
     """Read ground truth and predictions (files or folders) and evaluate them; see evaluate_sequences."""
+    if tracking:
+        _import_motmetrics()  # a missing extra fails now, not after reading every file
     ground_truth = read_sequences(gt_path, corrected=corrected)
     predictions = read_sequences(pred_path, predictions=True, corrected=corrected)
     if Path(gt_path).is_file() and Path(pred_path).is_file():
@@ -729,8 +731,18 @@ def _area_under_steps(recall, precision):
     return float(100 * np.sum((recall[steps + 1] - recall[steps]) * precision[steps + 1]))
 
 
+def _import_motmetrics():
+    try:
+        import motmetrics
+    except ImportError as error:  # the `eval` extra: the tracking runtime does not need it
+        raise EvaluationError(
+            f"the tracking metrics need motmetrics and pandas ({error}): "
+            "pip install 'staf[eval]', or pass --no-tracking for AP only") from None
+    return motmetrics
+
+
 def _tracking_metrics(frames_by_sequence, corrected):
-    import motmetrics
+    motmetrics = _import_motmetrics()
 
     counted = ("num_objects", "num_misses", "num_switches", "num_false_positives", "num_detections")
     counts = {name: np.zeros(len(JOINTS)) for name in counted}

@@ -12,15 +12,16 @@ from pathlib import Path
 
 import click
 
-FORMATS = ("json", "posetrack18", "openpose")
+FORMATS = ("json", "posetrack18", "openpose", "jsonl")
 MAX_HEIGHT = 2048
 # Each of these stops a run the same way: every output discarded, one line, exit 128 + signal.
 STOP_SIGNALS = [getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
                 if hasattr(signal, name)]
 
 
-class Stopped(BaseException):
-    """Raised by a stop signal's handler, so that the outputs are discarded on the way out."""
+class Stopped(KeyboardInterrupt):
+    """Raised by a stop signal's handler: a file run discards its outputs on the way out, a live
+    run ends as Ctrl-C ends it."""
 
     def __init__(self, signum):
         super().__init__(signum)
@@ -39,8 +40,9 @@ def _raise_if_stopped():
 
 
 class Interrupted(click.ClickException):
-    def __init__(self, signum):
-        super().__init__(f"stopped by {signal.Signals(signum).name}; no output written")
+    def __init__(self, signum, output_format):
+        kept = "the lines written are kept" if output_format == "jsonl" else "no output written"
+        super().__init__(f"stopped by {signal.Signals(signum).name}; {kept}")
         self.exit_code = 128 + signum
 
 
@@ -49,9 +51,10 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
-@click.argument("video", type=click.Path(path_type=Path))
-@click.option("-o", "--output", type=click.Path(), required=True,
-              help="Where to write the tracks (a directory for --format openpose).")
+@click.argument("video")
+@click.option("-o", "--output", type=click.Path(allow_dash=True), required=True,
+              help="Where to write the tracks (a directory for --format openpose; - for "
+              "standard output with --format jsonl).")
 @click.option("--model", type=click.Path(path_type=Path), default=None,
               help="STAF step graph (.onnx). Default: the shipped Model I-B.")
 @click.option("--provider", type=click.Choice(["auto", "cpu", "openvino", "cuda"]),
@@ -59,17 +62,19 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
               help="onnxruntime execution provider. auto: CUDA where installed, else the fastest "
               "of OpenVINO and onnxruntime's CPU provider that passed the model card's accuracy "
               "check.")
-@click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "int8"]), default="auto",
-              show_default=True,
-              help="Network arithmetic. bf16 runs on OpenVINO on CPUs with bf16 support; auto: the "
-              "fastest precision that passed the model card's accuracy check (else fp32).")
+@click.option("--precision", type=click.Choice(["auto", "fp32", "fp16", "bf16", "int8"]),
+              default="auto", show_default=True,
+              help="Network arithmetic. fp16 and bf16 run on OpenVINO on CPUs that have them; "
+              "auto: the fastest precision that passed the model card's accuracy check (else "
+              "fp32).")
 @click.option("--height", type=click.IntRange(64, MAX_HEIGHT), default=None,
               help="Network input height in pixels (default: the model card's, 368).")
 @click.option("--multi-scale", is_flag=True,
               help="Average the fields at 2x, 1x and 0.5x the height (the paper's MS; ~5x slower).")
 @click.option("--format", "output_format", type=click.Choice(FORMATS), default="json",
               show_default=True, help="json: one document; posetrack18: COCO-style PoseTrack "
-              "2018; openpose: one file per frame as OpenPose's --write_json.")
+              "2018; openpose: one file per frame as OpenPose's --write_json; jsonl: a header "
+              "line, then one line per frame, each written as soon as it is tracked.")
 @click.option("--render", type=click.Path(), default=None,
               help="Also write an overlay video (skeletons coloured by id) to this .mp4.")
 @click.option("--start", type=click.IntRange(0), default=0, show_default=True,
@@ -80,10 +85,21 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
               help="Frames a lost track is kept to be matched again (0: drop at once).")
 @click.option("--no-shot-detection", is_flag=True,
               help="Never reset the recurrent state and tracks at a detected shot change.")
+@click.option("--duration", type=click.FloatRange(0, min_open=True), default=None,
+              help="Live sources: stop after this many seconds.")
+@click.option("--retry-for", type=click.FloatRange(0), default=10.0, show_default=True,
+              help="Live sources: seconds to keep reopening a stream that stalls or drops.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def main(video, output, model, provider, precision, height, multi_scale, output_format, render,
-         start, max_frames, occlusion_memory, no_shot_detection, quiet):
-    """Track the 2D pose of everyone in VIDEO and write the tracks to OUTPUT."""
+         start, max_frames, occlusion_memory, no_shot_detection, quiet, duration, retry_for):
+    """Track the 2D pose of everyone in VIDEO and write the tracks to OUTPUT.
+
+    VIDEO is a file, a camera index (0) or a stream URL (rtsp://, http://, https://, ...).
+    A live source is read without falling behind: the tracker always takes the newest frame
+    and the others are counted as dropped. It runs until --max-frames, --duration, Ctrl-C
+    (exit 0), or until the stream is lost for --retry-for seconds (exit 1); with --format
+    jsonl the lines already written are kept in every case.
+    """
     warnings.showwarning = _one_line_warnings
     # FFmpeg's own log lines (e.g. "moov atom not found") would come before our one line, which
     # says the same; a user can set the variable to see them.
@@ -92,21 +108,34 @@ def main(video, output, model, provider, precision, height, multi_scale, output_
         raise click.BadParameter(f"--multi-scale also runs at twice the height, so {height} "
                                  f"is too high: at most {MAX_HEIGHT // 2}", param_hint="'--height'")
     from staf_deploy.engines import EngineError
+    from staf_deploy.live import is_live
     from staf_deploy.step import ModelError
     from staf_deploy.video import VideoError
-    from staf_deploy.writers import OutputError
+    from staf_deploy.writers import OutputClosed, OutputError
 
+    live = is_live(video)
+    if str(output) == "-" and output_format != "jsonl":
+        raise click.UsageError("-o - (standard output) needs --format jsonl")
+    if live and start:
+        raise click.UsageError("--start does not apply to a live source")
+    if duration is not None and not live:
+        raise click.UsageError("--duration applies to live sources only (use --max-frames)")
     try:
         with _stopping_on_signals():
-            summary = run(video, output, model, provider, precision, height, multi_scale,
-                          output_format, render, start, max_frames, occlusion_memory,
-                          no_shot_detection, quiet)
+            if live:
+                summary = run_live(video, output, model, provider, precision, height,
+                                   multi_scale, output_format, render, max_frames, duration,
+                                   retry_for, occlusion_memory, no_shot_detection, quiet)
+            else:
+                summary = run(video, output, model, provider, precision, height, multi_scale,
+                              output_format, render, start, max_frames, occlusion_memory,
+                              no_shot_detection, quiet)
+    except OutputClosed:  # e.g. piped into `head`: not an error, nothing more to do
+        summary = "stopped: the output was closed by its reader"
     except (ModelError, EngineError, VideoError, OutputError) as error:
         raise click.ClickException(str(error)) from None
-    except Stopped as stop:
-        raise Interrupted(stop.signum) from None
-    except KeyboardInterrupt:  # SIGINT where no handler could be set (not the main thread)
-        raise Interrupted(signal.SIGINT) from None
+    except KeyboardInterrupt as stop:  # Stopped, or SIGINT where no handler could be set
+        raise Interrupted(getattr(stop, "signum", signal.SIGINT), output_format) from None
     except MemoryError:
         raise click.ClickException("out of memory; try a smaller --height") from None
     click.echo(summary, err=True)
@@ -151,20 +180,11 @@ def run(video_path, output, model, provider, precision, height, multi_scale, out
     from tqdm import tqdm
 
     from staf_deploy.pipeline import Tracker
-    from staf_deploy.render import OverlayWriter
+    from staf_deploy.prefetch import prefetched
     from staf_deploy.tracks import TrackerOptions
     from staf_deploy.video import VideoError, open_video
-    from staf_deploy.writers import check_distinct, check_writable, make_writer
-    from staf_models import DEFAULT_MODEL
 
-    import onnxruntime
-
-    onnxruntime.set_default_logger_severity(4)  # its errors come as exceptions, told in one line
-    check_writable(output, directory=output_format == "openpose")
-    if render is not None:
-        check_writable(render)
-    check_distinct([("-o", output)] + ([("--render", render)] if render is not None else []),
-                   [("the input video", video_path), ("the model", model or DEFAULT_MODEL)])
+    _check_outputs(output, output_format, render, video_path, model)
     source = open_video(video_path)
     options = TrackerOptions()
     if occlusion_memory is not None:
@@ -174,22 +194,17 @@ def run(video_path, output, model, provider, precision, height, multi_scale, out
                       detect_shots=not no_shot_detection)
 
     card = tracker.card
-    model_info = {"name": card["name"], "type": card["model_type"], "topology": card["topology"]}
     remaining = max(source.frame_count - start, 0) or None
     total = min(filter(None, (remaining, max_frames)), default=None)
     people_per_frame, tracks, frames_done = [], set(), 0
     started = time.perf_counter()
     with contextlib.ExitStack() as outputs:
-        # Each output is in the stack as soon as it exists, so a later failure discards it.
-        writer = outputs.enter_context(
-            make_writer(output_format, output, source.info(), model_info, card["skeleton"]))
-        overlay = outputs.enter_context(
-            OverlayWriter(render, source.fps or 25.0, source.width, source.height,
-                          card["skeleton"])) if render is not None else None
+        writer, overlay = _open_outputs(outputs, output_format, output, render, source, card)
         bar = tqdm(total=total, unit="frame", disable=quiet or not sys.stderr.isatty(),
                    desc=Path(video_path).name, dynamic_ncols=True)
         tracker.reset()
-        for index, time_s, frame in source.frames(start=start, max_frames=max_frames):
+        frames = prefetched(source.frames(start=start, max_frames=max_frames))
+        for index, time_s, frame in frames:
             _raise_if_stopped()
             result = tracker.track_frame(frame, index, time_s)
             writer.write(result)
@@ -212,6 +227,102 @@ def run(video_path, output, model, provider, precision, height, multi_scale, out
             f"{len(tracks)} tracks, {frames_done / elapsed:.1f} fps on {tracker.network.engine}; "
             f"wrote {output}"
             + (f" and {render}" if render is not None else ""))
+
+
+def run_live(source_name, output, model, provider, precision, height, multi_scale, output_format,
+             render, max_frames, duration, retry_for, occlusion_memory, no_shot_detection, quiet):
+    """Track a camera or stream: the newest frame each time; the summary says what was dropped."""
+    from dataclasses import replace
+
+    from tqdm import tqdm
+
+    from staf_deploy.live import open_live
+    from staf_deploy.pipeline import Tracker
+    from staf_deploy.tracks import TrackerOptions
+    from staf_deploy.writers import OutputClosed
+
+    _check_outputs(output, output_format, render, None, model)
+    options = TrackerOptions()
+    if occlusion_memory is not None:
+        options = replace(options, max_missing=occlusion_memory)
+    tracker = Tracker(model, provider=provider, precision=precision, height=height,
+                      multi_scale=multi_scale, options=options,
+                      detect_shots=not no_shot_detection)
+    source = open_live(source_name, retry_for=retry_for)  # after the model: streams wait for no one
+    card = tracker.card
+    tracks, frames_done, ended = set(), 0, None
+    started = time.perf_counter()
+    with contextlib.ExitStack() as outputs:
+        writer, overlay = _open_outputs(outputs, output_format, output, render, source, card)
+        bar = tqdm(total=max_frames, unit="frame", disable=quiet or not sys.stderr.isatty(),
+                   desc=source_name, dynamic_ncols=True)
+        tracker.reset()
+        frames = source.frames(max_frames=max_frames, duration=duration)
+        try:
+            for index, time_s, frame in frames:
+                _raise_if_stopped()  # a stop signal ends a live run as Ctrl-C does
+                result = tracker.track_frame(frame, index, time_s)
+                result.wall_time = source.wall_start + time_s
+                writer.write(result)
+                if overlay is not None:
+                    overlay.write(frame, result)
+                tracks.update(person.id for person in result.people)
+                frames_done += 1
+                bar.update(1)
+                bar.set_postfix(people=len(result.people), dropped=source.dropped, refresh=False)
+        except KeyboardInterrupt:
+            ended = "stopped"  # the ordinary way to end a live run
+        except OutputClosed:
+            ended = "output closed by its reader"
+        finally:
+            frames.close()  # stops the reader thread
+        bar.close()
+    elapsed = time.perf_counter() - started
+    summary = (f"{source_name}: {frames_done} frames tracked in {elapsed:.1f} s "
+               f"({frames_done / elapsed:.1f} fps), {len(tracks)} tracks; {source.report()}"
+               f"{'; ' + ended if ended else ''}; wrote {output}"
+               + (f" and {render}" if render is not None else ""))
+    if source.lost and ended is None:
+        raise LiveSourceLost(f"{summary}; {source.lost}")
+    return summary
+
+
+def _check_outputs(output, output_format, render, video_path, model):
+    """Every check on -o and --render that can be made before any work (OutputError)."""
+    import onnxruntime
+
+    from staf_deploy.writers import check_distinct, check_writable
+    from staf_models import DEFAULT_MODEL
+
+    onnxruntime.set_default_logger_severity(4)  # its errors come as exceptions, told in one line
+    outputs = [("--render", render)] if render is not None else []
+    if str(output) != "-":
+        if output_format != "jsonl":  # JSON Lines is written in place, and checks its own path
+            check_writable(output, directory=output_format == "openpose")
+        outputs.insert(0, ("-o", output))
+    if render is not None:
+        check_writable(render)
+    inputs = [("the input video", video_path)] if video_path is not None else []
+    check_distinct(outputs, inputs + [("the model", model or DEFAULT_MODEL)])
+
+
+def _open_outputs(outputs, output_format, output, render, source, card):
+    """The tracks writer and the overlay writer (or None), each in the ExitStack `outputs` as
+    soon as it exists, so that a later failure discards it."""
+    from staf_deploy.render import OverlayWriter
+    from staf_deploy.writers import make_writer
+
+    model_info = {"name": card["name"], "type": card["model_type"], "topology": card["topology"]}
+    writer = outputs.enter_context(
+        make_writer(output_format, output, source.info(), model_info, card["skeleton"]))
+    overlay = outputs.enter_context(
+        OverlayWriter(render, source.fps or 25.0, source.width, source.height,
+                      card["skeleton"])) if render is not None else None
+    return writer, overlay
+
+
+class LiveSourceLost(click.ClickException):
+    """The stream ended and could not be reopened: exit status 1, the summary in one line."""
 
 
 if __name__ == "__main__":

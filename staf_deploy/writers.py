@@ -5,6 +5,7 @@ target and renamed into place on close(), so a run that fails or is interrupted 
 behind, not even a half-written file, and never clobbers an earlier result with a partial one.
 A file that is replaced keeps its mode; a symbolic link is followed, so its target is replaced
 and the link kept. Special files (devices, FIFOs, sockets) are refused, never renamed over.
+The exception is JSON Lines, streamed as it goes, a whole line at a time (JsonLinesWriter).
 """
 
 import contextlib
@@ -12,12 +13,18 @@ import json
 import os
 import re
 import shutil
+import signal
 import stat
+import sys
 import tempfile
 
-from .skeletons import POSETRACK18_KEYPOINTS, POSETRACK18_SKELETON
+import numpy as np
 
-FORMATS = ("json", "posetrack18", "openpose")
+from .evaluation import HEAD_BOX_RULE, POSEVAL_SEQUENCE_TYPES, derived_head_box
+from .skeletons import POSETRACK17_JOINTS, POSETRACK18_KEYPOINTS, POSETRACK18_SKELETON
+
+FORMATS = ("json", "posetrack18", "openpose")  # written whole or not at all
+STREAMED_FORMATS = ("jsonl",)  # written as they go, a whole line at a time
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -30,10 +37,11 @@ class OutputError(Exception):
     """An output cannot be written; the message is one line meant for the user."""
 
 
-def check_writable(path, directory=False):
+def check_writable(path, directory=False, special_ok=False):
     """Raise OutputError unless `path` (a file, or with directory=True a directory) can be created.
 
     Meant to be called before any work starts, so a bad -o fails in a second, not after an hour.
+    special_ok: a device or FIFO may be the target (for outputs written in place, not renamed).
     """
     shown = os.fspath(path)
     if not directory and shown.endswith(("/", os.sep)):
@@ -52,7 +60,7 @@ def check_writable(path, directory=False):
         if not directory and stat.S_ISDIR(mode):
             raise OutputError(f"cannot write {shown}: it is a directory")
         for is_kind, kind in _SPECIAL_FILE_KINDS:
-            if is_kind(mode):
+            if is_kind(mode) and not special_ok:
                 raise OutputError(f"cannot write {shown}: it is {kind}, not a regular file "
                                   "(outputs are written beside it and renamed into place)")
     # Permissions, read-only file systems and the like: only trying tells for sure.
@@ -268,12 +276,7 @@ class JsonWriter(_TextFileWriter):
 
     def __init__(self, path, video_info, model_info, skeleton):
         self._keypoint_count = len(skeleton["keypoints"])
-        self._header = {
-            "video": {key: video_info[key] for key in ("path", "width", "height", "fps", "frame_count")},
-            "model": {key: model_info[key] for key in ("name", "type", "topology")},
-            "keypoints": list(skeleton["keypoints"]),
-            "skeleton": [list(limb) for limb in skeleton["limbs"]],
-        }
+        self._header = _tracks_header(video_info, model_info, skeleton)
         self._separator = "\n"
         super().__init__(path)
 
@@ -283,17 +286,34 @@ class JsonWriter(_TextFileWriter):
         self._file.write(_dumps(self._header)[:-1] + ', "frames": [')
 
     def _write(self, frame_result):
-        frame = {
-            "index": int(frame_result.index),
-            "time": round(float(frame_result.time), 3),
-            "people": [_person_json(person, self._keypoint_count) for person in frame_result.people],
-        }
+        frame = _frame_json(frame_result, self._keypoint_count)
         self._file.write(self._separator + _dumps(frame))
         self._separator = ",\n"
 
     def _finish(self):
         self._file.write("\n]}\n")
         super()._finish()
+
+
+def _tracks_header(video_info, model_info, skeleton):
+    """What tracks.json says before its frames (and the first line of JSON Lines)."""
+    return {
+        "video": {key: video_info[key] for key in ("path", "width", "height", "fps", "frame_count")},
+        "model": {key: model_info[key] for key in ("name", "type", "topology")},
+        "keypoints": list(skeleton["keypoints"]),
+        "skeleton": [list(limb) for limb in skeleton["limbs"]],
+    }
+
+
+def _frame_json(frame_result, keypoint_count):
+    frame = {
+        "index": int(frame_result.index),
+        "time": round(float(frame_result.time), 3),
+        "people": [_person_json(person, keypoint_count) for person in frame_result.people],
+    }
+    if frame_result.wall_time is not None:
+        frame["wall_time"] = round(float(frame_result.wall_time), 3)
+    return frame
 
 
 def _person_json(person, keypoint_count):
@@ -321,12 +341,17 @@ def _dumps(value):
 
 
 class PoseTrack18Writer(_TextFileWriter):
-    """COCO-style PoseTrack 2018 JSON, as the PoseTrack evaluation (poseval) reads it.
+    """COCO-style PoseTrack 2018 JSON that the official evaluator (poseval) reads unchanged.
 
-    poseval finds the sequence and frame number from each image's file_name, so it is
-    "{sequence}/{frame:06d}.jpg" with the sequence named after the video (for PoseTrack data,
-    e.g. "000342_mpii_test"). Annotations are streamed to disk; only the small per-frame image
-    records are kept until close(), which needs the frame total for their "nframes".
+    poseval takes the sequence from the folder of each image's file_name, which must be
+    PoseTrack-style, "NNNNNN_mpii_...": a video named so keeps its name, any other is called
+    "000000_mpii_{video name}". Images are "images/{sequence}/{frame:06d}.jpg" with poseval's
+    numeric ids (frame_id = id = T SSSSSS FFFF: source type, sequence number, frame). Keypoints
+    are in PoseTrack's 17 slots with its names in "categories". Every person gets a square
+    "bbox_head" derived from its keypoints (evaluation.derived_head_box), flagged with
+    "bbox_head_derived"; a person whose keypoints give none (fewer than two distinct PoseTrack
+    joints) is left out, and "info" counts them. Annotations are streamed to disk; only the
+    small per-frame image records are kept until close(), which needs the frame total.
     """
 
     def __init__(self, path, video_info, skeleton, sequence_name=None):
@@ -334,11 +359,13 @@ class PoseTrack18Writer(_TextFileWriter):
         self._slot_sources = list(skeleton["posetrack18_map"])
         if len(self._slot_sources) != len(POSETRACK18_KEYPOINTS):
             raise ValueError("skeleton['posetrack18_map'] must have one entry per PoseTrack 2018 slot")
-        self._sequence = sequence_name or _sequence_name(video_info["path"])
-        number = re.match(r"\d+", self._sequence)
-        self._vid_number = int(number.group()) if number else 0
-        self._vid_id = number.group() if number else self._sequence
+        self._sequence = _posetrack_sequence_name(sequence_name or _sequence_name(video_info["path"]))
+        number, source = self._sequence.split("_")[:2]
+        self._vid_id = number
+        self._first_frame_id = (POSEVAL_SEQUENCE_TYPES.index(source) + 1) * 10**10 + int(number) * 10**4
         self._images = []
+        self._annotation_count = 0
+        self._left_out = 0
         self._separator = "\n"
         super().__init__(path)
 
@@ -347,28 +374,39 @@ class PoseTrack18Writer(_TextFileWriter):
         self._file.write('{"annotations": [')
 
     def _write(self, frame_result):
-        image_id = self._vid_number * 10000 + int(frame_result.index)
+        frame_id = self._first_frame_id + int(frame_result.index)
         self._images.append({
-            "id": image_id,
-            "file_name": f"{self._sequence}/{int(frame_result.index):06d}.jpg",
-            "frame_id": image_id,
+            "id": frame_id,
+            "file_name": f"images/{self._sequence}/{int(frame_result.index):06d}.jpg",
+            "frame_id": frame_id,
             "vid_id": self._vid_id,
             "is_labeled": True,
         })
-        for number, person in enumerate(frame_result.people):
+        for person in frame_result.people:
             annotation = self._annotation(person)
-            annotation["image_id"] = image_id
-            annotation["id"] = image_id * 100 + number
+            if annotation is None:
+                self._left_out += 1
+                continue
+            annotation["image_id"] = frame_id
+            annotation["id"] = self._annotation_count
+            self._annotation_count += 1
             self._file.write(self._separator + _dumps(annotation))
             self._separator = ",\n"
 
     def _annotation(self, person):
         keypoints = _checked_keypoints(person, self._keypoint_count)
         flat, scores = [], []
-        for source in self._slot_sources:
+        joints = np.full((len(POSETRACK17_JOINTS), 2), np.nan)
+        for name, source in zip(POSETRACK18_KEYPOINTS, self._slot_sources):
             x, y, confidence = keypoints[source] if source >= 0 else (0.0, 0.0, 0.0)
-            flat += [round(x, 2), round(y, 2), 1 if confidence > 0 else 0]
+            x, y = round(x, 2), round(y, 2)
+            flat += [x, y, 1 if confidence > 0 else 0]
             scores.append(round(confidence, 3))
+            if confidence > 0 and name in POSETRACK17_JOINTS:
+                joints[POSETRACK17_JOINTS.index(name)] = x, y
+        head_box = derived_head_box(joints)
+        if head_box is None:
+            return None
         return {
             "track_id": int(person.id),
             "category_id": 1,
@@ -376,6 +414,8 @@ class PoseTrack18Writer(_TextFileWriter):
             "scores": scores,
             "score": round(float(person.score), 3),
             "bbox": [round(value, 2) for value in person.bbox],
+            "bbox_head": [round(value, 2) for value in head_box],
+            "bbox_head_derived": True,
         }
 
     def _finish(self):
@@ -383,9 +423,21 @@ class PoseTrack18Writer(_TextFileWriter):
             image["nframes"] = len(self._images)
         category = {"id": 1, "name": "person", "supercategory": "person",
                     "keypoints": POSETRACK18_KEYPOINTS, "skeleton": POSETRACK18_SKELETON}
+        info = {"description": "STAF tracks (staf-track --format posetrack18)",
+                "bbox_head": f"derived from the keypoints: {HEAD_BOX_RULE}",
+                "people_left_out_without_head_box": self._left_out}
         images = ",\n".join(_dumps(image) for image in self._images)
-        self._file.write(f'\n], "images": [\n{images}\n], "categories": [{_dumps(category)}]}}\n')
+        self._file.write(f'\n], "images": [\n{images}\n], "categories": [{_dumps(category)}], '
+                         f'"info": {_dumps(info)}}}\n')
         super()._finish()
+
+
+def _posetrack_sequence_name(name):
+    """`name` if it is PoseTrack-style ("NNNNNN_mpii_..."), else "000000_mpii_{name}"."""
+    parts = name.split("_")
+    if len(parts) > 1 and parts[0].isdigit() and parts[1] in POSEVAL_SEQUENCE_TYPES:
+        return name
+    return f"000000_mpii_{name}"
 
 
 def _sequence_name(video_path):
@@ -424,8 +476,108 @@ class OpenPoseWriter(TrackWriter):
             os.fsync(file.fileno())
 
 
+class OutputClosed(OutputError):
+    """Whoever reads the output (the other end of a pipe) has gone away."""
+
+
+# Held off while a line is written, so that an interrupted run never leaves half a line.
+_HELD_SIGNALS = {getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
+                 if hasattr(signal, name)}
+
+
+class JsonLinesWriter(TrackWriter):
+    """JSON Lines, streamed: a header line, then one line per frame, each out as soon as it is made.
+
+    The header is tracks.json's (video, model, keypoints, skeleton) with "live": true for a live
+    source; each frame line is one of tracks.json's `frames`, with "wall_time" (Unix seconds at
+    capture) for a live source. Unlike the other formats the output is not held back until the
+    end, so a pipe or `tail -f` sees every frame as it is tracked: each line goes out in one
+    write with SIGINT/SIGTERM/SIGHUP held off, so an interrupted run leaves only whole lines, and
+    they are kept (close() and abort() alike). `path` "-" is standard output.
+    """
+
+    def __init__(self, path, video_info, model_info, skeleton):
+        self._keypoint_count = len(skeleton["keypoints"])
+        self._to_stdout = os.fspath(path) == "-"
+        self._owns_fd = not self._to_stdout  # until it is closed
+        if self._to_stdout:
+            try:
+                sys.stdout.flush()  # whatever was printed before comes first
+                self._fd = sys.stdout.fileno()
+            except (AttributeError, OSError, ValueError):  # io.UnsupportedOperation is both
+                raise OutputError("standard output is not a file here; give -o a path") from None
+        else:
+            # Written in place, so a FIFO or a device can be written to as well.
+            check_writable(path, special_ok=True)
+            self._path = os.path.abspath(os.fspath(path))
+            try:
+                self._fd = os.open(self._path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+            except OSError as error:
+                raise OutputError(f"cannot write {self._path}: {error.strerror}") from None
+        self._header = _tracks_header(video_info, model_info, skeleton)
+        if video_info.get("live"):
+            self._header["video"]["live"] = True
+        super().__init__(_StreamedOutput(self._name()))
+
+    def _start(self):
+        self._write_line(self._header)
+
+    def _write(self, frame_result):
+        self._write_line(_frame_json(frame_result, self._keypoint_count))
+
+    def _write_line(self, value):
+        data = memoryview((_dumps(value) + "\n").encode())
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD_SIGNALS) \
+            if hasattr(signal, "pthread_sigmask") else None
+        try:
+            while data:
+                data = data[os.write(self._fd, data):]
+        except BrokenPipeError:
+            raise OutputClosed("the output was closed by its reader") from None
+        except OSError as error:
+            raise OutputError(f"cannot write {self._name()}: {error.strerror}") from None
+        finally:
+            if held is not None:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+    def _name(self):
+        return "standard output" if self._to_stdout else self._path
+
+    def _finish(self):
+        if self._owns_fd:
+            self._owns_fd = False
+            try:
+                with contextlib.suppress(OSError):  # a FIFO or a device may not fsync
+                    os.fsync(self._fd)
+            finally:
+                os.close(self._fd)
+
+    def _release(self):
+        if self._owns_fd:
+            self._owns_fd = False
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
+
+
+class _StreamedOutput:
+    """What a streamed writer writes through: in place, so nothing to commit or discard."""
+
+    def __init__(self, shown):
+        self.shown = shown
+
+    error = AtomicOutput.error
+    writing = AtomicOutput.writing
+
+    def commit(self):
+        pass
+
+    def discard(self):
+        pass
+
+
 def make_writer(format, path, video_info, model_info, skeleton):
-    """The writer for `format` (one of FORMATS); `path` is a file, or a directory for openpose.
+    """The writer for `format` (one of FORMATS or STREAMED_FORMATS); `path` is a file, or a
+    directory for openpose ("-" for standard output with jsonl).
 
     video_info: {"path", "width", "height", "fps", "frame_count"} (VideoSource.info()).
     model_info: {"name", "type", "topology"}. skeleton: a skeleton dict (skeletons.py).
@@ -436,4 +588,7 @@ def make_writer(format, path, video_info, model_info, skeleton):
         return PoseTrack18Writer(path, video_info, skeleton)
     if format == "openpose":
         return OpenPoseWriter(path, video_info, skeleton)
-    raise ValueError(f"unknown output format {format!r}; expected one of {FORMATS}")
+    if format == "jsonl":
+        return JsonLinesWriter(path, video_info, model_info, skeleton)
+    raise ValueError(f"unknown output format {format!r}; expected one of "
+                     f"{FORMATS + STREAMED_FORMATS}")

@@ -527,7 +527,9 @@ def test_a_video_named_with_a_percent_sign_is_a_file_not_a_pattern(tmp_path):
     result, _ = run(video, "-o", out, "--format", "posetrack18", "--max-frames", 1,
                     "--height", 184)
     assert result.exit_code == 0, result.output
-    assert json.loads(out.read_text())["images"][0]["file_name"] == "x_100%/000000.jpg"
+    # The sequence is named after the file (PoseTrack-style), not after its folder.
+    assert json.loads(out.read_text())["images"][0]["file_name"] == \
+        "images/000000_mpii_x_100%/000000.jpg"
 
 
 def test_an_output_name_ending_in_a_slash_is_not_a_file(tmp_path):

@@ -127,6 +127,21 @@ def test_special_files_are_refused_not_replaced(tmp_path, option):
     assert not (tmp_path / "t.json").exists()
 
 
+def test_json_lines_are_written_into_a_fifo_directly(tmp_path):
+    import threading
+
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    lines = []
+    reader = threading.Thread(target=lambda: lines.extend(open(fifo).read().splitlines()))
+    reader.start()
+    result, _ = run(SAMPLE, "-o", fifo, "--format", "jsonl", "--max-frames", 1, "--height", 184)
+    reader.join(timeout=60)
+    assert result.exit_code == 0, result.output
+    assert len(lines) == 2 and json.loads(lines[1])["index"] == 0
+    assert stat.S_ISFIFO(fifo.lstat().st_mode)
+
+
 def test_a_symbolic_link_is_followed_and_kept(tmp_path):
     target = tmp_path / "real.json"
     target.write_text("earlier")

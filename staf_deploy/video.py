@@ -127,37 +127,72 @@ def _open_capture(path):
     return capture
 
 
-class ShotChangeDetector:
-    """Says when a frame starts a new shot, so the tracker can drop its state.
+THUMBNAIL = 32  # cells per side of the thumbnail the shot detector compares
+MAX_SHIFT = 2  # cells the picture may move between two frames of one shot
 
-    Compares an 8x4x4 HSV colour histogram of each frame, shrunk to 64x64, with the previous
-    frame's; a total-variation distance (0 = same colours, 1 = no colour in common) above
-    `threshold` is a cut. Ordinary frames of the sample clips stay below 0.08, cuts between
-    them are 0.36 and more.
+
+class ShotChangeDetector:
+    """Says when a frame starts a new shot, so the tracker can drop its recurrent state.
+
+    The idea of PySceneDetect's AdaptiveDetector, made causal and robust to light: each frame
+    becomes a 32 x 32 thumbnail of log colour, and its change from the previous frame
+    is the median over cells of the largest per-channel change, after the median change of each
+    channel is taken out. Taking the median change out makes a gain step or an exposure ramp
+    cost nothing (in log space it is the same shift everywhere); the median over cells ignores
+    anything covering less than half the frame (a flare, a person close to the lens); trying
+    shifts of up to MAX_SHIFT cells and keeping the smallest change absorbs shake and pans.
+    A frame is a cut when its change is at least `min_change` and at least
+    `adaptive_ratio` times the mean change of the `window` frames before it, so that a fast pan,
+    whose every frame changes a lot, is not a run of cuts. The figures behind the defaults are
+    in docs/BENCHMARKS.md (`python bench/shot_detection.py`).
     """
 
-    def __init__(self, threshold=0.2):
-        self.threshold = threshold
-        self.distance = 0.0  # the last frame's distance to the one before, for diagnostics
-        self._previous = None
+    def __init__(self, min_change=0.19, adaptive_ratio=2.0, window=8):
+        self.min_change = min_change
+        self.adaptive_ratio = adaptive_ratio
+        self.window = window
+        self.distance = 0.0  # the last frame's change from the one before, for diagnostics
+        self.reset()
 
     def update(self, frame_bgr):
-        """Feed the next frame; True when it differs enough from the previous one to be a cut."""
-        histogram = _colour_histogram(frame_bgr)
-        previous, self._previous = self._previous, histogram
+        """Feed the next frame; True when it starts a new shot."""
+        thumbnail = _log_colour_thumbnail(frame_bgr)
+        previous, self._previous = self._previous, thumbnail
         if previous is None:
             self.distance = 0.0
             return False
-        self.distance = 0.5 * float(np.abs(histogram - previous).sum())
-        return self.distance > self.threshold
+        self.distance = change_between(previous, thumbnail)
+        recent = self._recent
+        baseline = sum(recent) / len(recent) if recent else 0.0
+        is_cut = self.distance >= self.min_change and \
+            self.distance >= self.adaptive_ratio * baseline
+        if is_cut:
+            self._recent = []  # the new shot's changes start a new average
+        else:
+            self._recent = (recent + [self.distance])[-self.window:]
+        return is_cut
 
     def reset(self):
         self._previous = None
+        self._recent = []
         self.distance = 0.0
 
 
-def _colour_histogram(frame_bgr):
-    small = cv2.resize(frame_bgr, (64, 64), interpolation=cv2.INTER_LINEAR)
-    hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
-    histogram = cv2.calcHist([hsv], [0, 1, 2], None, [8, 4, 4], [0, 180, 0, 256, 0, 256]).ravel()
-    return histogram / histogram.sum()
+def _log_colour_thumbnail(frame_bgr):
+    # A cheap box filter: point-sampled 128 x 128, then averaged down to 32 x 32. No further
+    # blur: it would spread a flare over more than half the cells.
+    small = cv2.resize(frame_bgr, (128, 128), interpolation=cv2.INTER_LINEAR).astype(np.float32)
+    return np.log(cv2.resize(small, (THUMBNAIL, THUMBNAIL), interpolation=cv2.INTER_AREA) + 8.0)
+
+
+def change_between(before, after):
+    """The light-invariant content change between two log-colour thumbnails: the smallest over
+    shifts of up to MAX_SHIFT cells (camera shake and pans move the picture, cuts replace it)."""
+    size, m = THUMBNAIL, MAX_SHIFT
+    centre = after[m:size - m, m:size - m]
+    # Every shifted view of `before` at once: (shifts, cells, 3).
+    windows = np.lib.stride_tricks.sliding_window_view(before, centre.shape, axis=(0, 1, 2))
+    shifted = windows.reshape(-1, *centre.shape)
+    difference = (centre[None] - shifted).reshape(len(shifted), -1, 3)
+    difference -= np.median(difference, axis=1, keepdims=True)
+    return float(np.median(np.abs(difference).max(axis=2), axis=1).min())

@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+import synthetic_footage as synthetic
 from conftest import SHARED_DATA
 from staf_deploy.video import (
     MAX_CONSECUTIVE_BAD_FRAMES, CorruptFrameWarning, ShotChangeDetector, VideoError, open_video)
@@ -131,49 +132,85 @@ def test_long_run_of_bad_frames_ends_the_stream(tmp_path):
     assert len(warned) == 1 and "stopped at frame 2" in warned[0]
 
 
-def read_frames(path, count):
-    capture = cv2.VideoCapture(path)
-    frames = [capture.read()[1] for _ in range(count)]
-    capture.release()
-    return frames
+CAM02 = os.path.join(DATA, "cam02.mp4")
+
+
+def detections(frames, detector=None):
+    detector = detector or ShotChangeDetector()
+    return [index for index, frame in enumerate(frames) if detector.update(frame)]
 
 
 @needs_data
 def test_shot_detector_quiet_on_real_clips():
-    for path, count in ((VTEST, 100), (CAM01, 100)):
+    for path, count in ((VTEST, 300), (CAM01, 100), (CAM02, 100)):
         detector = ShotChangeDetector()
         seen = []
-        for frame in read_frames(path, count):
-            assert not detector.update(frame), f"{path}: cut reported at distance {detector.distance:.3f}"
+        for frame in synthetic.read_frames(path, count):
+            assert not detector.update(frame), f"{path}: cut reported at change {detector.distance:.3f}"
             seen.append(detector.distance)
-        assert max(seen) < 0.1
-        assert max(seen) > 0  # the frames do differ a little
+        assert 0 < max(seen) < detector.min_change / 4  # the frames do differ, a little
+
+
+@pytest.fixture(scope="module")
+def clips():
+    return {"vtest": synthetic.read_frames(VTEST, 20, start=100),
+            "cam01": synthetic.read_frames(CAM01, 20), "cam02": synthetic.read_frames(CAM02, 20),
+            "person": cv2.imread(os.path.join(DATA, "person.jpg")),
+            "solvay": cv2.imread(os.path.join(DATA, "Solvay_conference_1927_Version2_1280x881.jpg"))}
 
 
 @needs_data
-def test_shot_detector_fires_on_a_cut():
-    vtest = read_frames(VTEST, 5)
-    cam01 = read_frames(CAM01, 5)
+@pytest.mark.parametrize("clip", ["vtest", "cam01", "cam02"])
+def test_shot_detector_ignores_light_shake_and_occluders(clips, clip):
+    frames = clips[clip]
+    non_cuts = {"gain step -25%": synthetic.gain_step(frames, 0.75),
+                "gain step +25%": synthetic.gain_step(frames, 1.25),
+                "gain ramp +25%": synthetic.gain_ramp(frames, 1.25),
+                "moving flare": synthetic.moving_flare(frames),
+                "flare appearing": synthetic.moving_flare(frames, appear_at=10),
+                "shake from still": synthetic.shaken(frames, start=10),
+                "occluder": synthetic.passing_occluder(frames, clips["person"])}
+    for name, changed in non_cuts.items():
+        assert detections(changed) == [], name
+
+
+@needs_data
+def test_shot_detector_ignores_a_fast_pan(clips):
+    assert detections(synthetic.pan(clips["solvay"], 12, speed=0.08)) == []
+
+
+@needs_data
+def test_shot_detector_fires_on_cuts(clips):
+    vtest, cam01, cam02 = clips["vtest"][:5], clips["cam01"][:5], clips["cam02"][:5]
+    frames, cuts = synthetic.concatenation(vtest, cam01, cam02, vtest)
+    assert cuts == [5, 10, 15] and detections(frames) == cuts
+    frames, cuts = synthetic.concatenation(synthetic.shaken(cam01), synthetic.shaken(cam02))
+    assert detections(frames) == cuts
+    solvay = clips["solvay"]
+    frames, cuts = synthetic.concatenation(synthetic.pan(solvay, 8), synthetic.pan(solvay, 8, start=20))
+    assert detections(frames) == cuts
+    frames, cuts = synthetic.concatenation(vtest, cam01)
+    assert detections(synthetic.gain_ramp(frames, 1.25, over=8)) == cuts
+
+
+@needs_data
+def test_shot_detector_reset_and_parameters(clips):
+    vtest, cam01 = clips["vtest"], clips["cam01"]
     detector = ShotChangeDetector()
-    fired = [detector.update(frame) for frame in vtest + cam01 + vtest]
-    assert fired == [False] * 5 + [True] + [False] * 4 + [True] + [False] * 4
+    assert detections(vtest[:3] + cam01[:3], detector) == [3]
     detector.reset()
-    assert detector.update(cam01[0]) is False  # after a reset the first frame starts a shot quietly
+    assert detector.update(vtest[0]) is False  # after a reset the first frame starts a shot quietly
+    assert detections(vtest[:4], ShotChangeDetector(min_change=0.0, adaptive_ratio=0.0)) == [1, 2, 3]
+    # A cut while the picture already changes a lot is judged against the recent changes.
+    assert detections(vtest[:3] + cam01[:3], ShotChangeDetector(adaptive_ratio=1e6)) == []
 
 
 @needs_data
-def test_shot_detector_threshold_is_a_parameter():
-    frames = read_frames(VTEST, 2)
-    detector = ShotChangeDetector(threshold=0.0)
-    detector.update(frames[0])
-    assert detector.update(frames[1]) is True
-
-
-@needs_data
-def test_shot_detector_is_cheap():
-    frames = read_frames(CAM01, 20)  # 1088x1920, the largest sample
+def test_shot_detector_is_cheap(clips):
+    frames = clips["cam01"]  # 1088x1920, the largest sample
     detector = ShotChangeDetector()
     began = time.perf_counter()
     for frame in frames:
         detector.update(frame)
-    assert (time.perf_counter() - began) / len(frames) < 0.001
+    # Small beside a network step (tens of ms), even on a loaded machine.
+    assert (time.perf_counter() - began) / len(frames) < 0.010

@@ -1,7 +1,7 @@
 """Decoder + tracker milliseconds per frame against the number of people, on exact oracle fields.
 
 The fields (46 x 82 grid, a 368 x 656 input, COCO-18, TAF topology B) are rendered before timing;
-only PoseTracker.step is timed, after warm-up frames that also absorb Numba's compilation.
+only the Decoder and PoseTracker.step are timed, after warm-up frames that also absorb Numba's compilation.
 
     python bench/decoder_scaling.py [--frames 60] [--warmup 10] [--out FILE.json]
 """
@@ -20,21 +20,24 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import oracle_sequences as oracle  # noqa: E402
 from staf_deploy.skeletons import taf_links  # noqa: E402
+from staf_deploy.poses import Decoder, DecoderOptions  # noqa: E402
 from staf_deploy.tracks import PoseTracker  # noqa: E402
 
 PEOPLE = (1, 2, 5, 10, 20, 40)
 
 
-def measure(num_people, num_frames, warmup, topology):
+def measure(num_people, num_frames, warmup, topology, decoder_options=DecoderOptions()):
     walkers = oracle.spread_out(num_people)
     poses = oracle.sequence_poses(walkers, num_frames + warmup)
     links = taf_links(oracle.SKELETON, topology)
     fields = list(oracle.sequence_fields(poses, links))
-    tracker = PoseTracker(oracle.SKELETON, links)
+    decoder = Decoder(oracle.SKELETON, oracle.STRIDE, decoder_options)
+    tracker = PoseTracker(oracle.SKELETON, links, oracle.STRIDE)
     milliseconds, people, tracked = [], [], []
-    for index, frame in enumerate(fields):
+    for index, (heatmaps, pafs, tafs) in enumerate(fields):
         start = time.perf_counter()
-        out = tracker.step(*frame)
+        poses = decoder(heatmaps, pafs)
+        out = tracker.step(poses.keypoints, poses.scores, tafs if index else None)
         elapsed = 1000.0 * (time.perf_counter() - start)
         if index >= warmup:
             milliseconds.append(elapsed)

@@ -2,7 +2,7 @@
 
 Each model tracks the same frames of a real clip at one scale the way staf-track does: frames
 from the video, Tracker.track_frame, the JSON writer. In the same run the network step and
-PoseTracker.step (decoder + tracker) are timed by wrapping them; "other" is the rest of
+Decoder and PoseTracker.step (decoder + tracker) are timed by wrapping them; "other" is the rest of
 track_frame (shot detection, mapping to source pixels) and the writer. The first `warmup`
 frames are tracked but not timed. Figures are mean milliseconds per frame, so the parts add
 up to the total, and fps = 1000 / total.
@@ -55,7 +55,8 @@ def measure(model, video_path, frames, warmup, height):
     source = open_video(video_path)
     tracker = Tracker(model, provider="cpu", height=height)
     tracker.network = network = Probe(tracker.network)
-    tracker.poses.step = decoder = Probe(tracker.poses.step)
+    tracker.decoder = decoder = Probe(tracker.decoder)
+    tracker.poses.step = identities = Probe(tracker.poses.step)
     card = tracker.card
     model_info = {"name": card["name"], "type": card["model_type"], "topology": card["topology"]}
     times = {part: [] for part in PARTS}
@@ -77,8 +78,9 @@ def measure(model, video_path, frames, warmup, height):
             if position >= warmup:
                 times["decode"].append(decoded - start)
                 times["network"].append(network.seconds)
-                times["decoder_tracker"].append(decoder.seconds)
-                times["other"].append(done - decoded - network.seconds - decoder.seconds)
+                decoding = decoder.seconds + identities.seconds
+                times["decoder_tracker"].append(decoding)
+                times["other"].append(done - decoded - network.seconds - decoding)
                 people.append(len(result.people))
     _, _, padded = network_input_size(source.height, source.width, tracker.network.heights[0],
                                       card["stride"])

@@ -67,7 +67,7 @@ def track_three_ways(model, clip, step, height):
     """{tracker name: [FrameResult]} over the clip's kept frames, all from the same poses."""
     tracker = Tracker(model, provider="cpu", height=height)
     tracker.network = network = Probe(tracker.network)
-    tracker.poses.step = decoder = Probe(tracker.poses.step)
+    tracker.decoder = decoder = Probe(tracker.decoder)
     baselines = {TRACKERS[1]: KeypointDistanceTracker(), TRACKERS[2]: LucasKanadeTracker()}
     results = {name: [] for name in TRACKERS}
     tracker.reset()

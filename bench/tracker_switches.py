@@ -21,10 +21,13 @@ from staf_deploy.tracks import TrackerOptions  # noqa: E402
 from staf_deploy.video import open_video  # noqa: E402
 
 VARIANTS = {
-    "default (memory 10, distance fallback, alpha 1)": {},
-    "no occlusion memory (max_missing 0)": {"max_missing": 0},
+    "default (re-acquisition 2 s, distance and looks)": {},
+    "no re-acquisition (reacquire_seconds 0)": {"reacquire_seconds": 0.0},
     "no distance fallback": {"reidentify_by_distance": False},
-    "OpenPose STAF baseline (neither)": {"max_missing": 0, "reidentify_by_distance": False},
+    "no appearance": {"reidentify_by_appearance": False},
+    "OpenPose STAF baseline (none of them)": {"reacquire_seconds": 0.0,
+                                              "reidentify_by_distance": False,
+                                              "reidentify_by_appearance": False},
     "transitivity alpha 0.5": {"transitivity_alpha": 0.5},
 }
 

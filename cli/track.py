@@ -37,13 +37,14 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
               help="First frame to track.")
 @click.option("--max-frames", type=click.IntRange(1), default=None,
               help="Track at most this many frames.")
-@click.option("--occlusion-memory", type=click.IntRange(0), default=None,
-              help="Frames a lost track is kept to be matched again (0: drop at once).")
+@click.option("--reacquire-seconds", type=click.FloatRange(0), default=None,
+              help="Seconds a lost track is kept to be matched again by position or looks "
+              "(default 2; 0: drop at once).")
 @click.option("--no-shot-detection", is_flag=True,
               help="Never reset the recurrent state and tracks at a detected shot change.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def main(video, output, model, provider, height, multi_scale, output_format, render, start,
-         max_frames, occlusion_memory, no_shot_detection, quiet):
+         max_frames, reacquire_seconds, no_shot_detection, quiet):
     """Track the 2D pose of everyone in VIDEO and write the tracks to OUTPUT."""
     warnings.showwarning = _one_line_warnings
     from staf_deploy.step import ModelError
@@ -52,7 +53,7 @@ def main(video, output, model, provider, height, multi_scale, output_format, ren
 
     try:
         summary = run(video, output, model, provider, height, multi_scale, output_format,
-                      render, start, max_frames, occlusion_memory, no_shot_detection, quiet)
+                      render, start, max_frames, reacquire_seconds, no_shot_detection, quiet)
     except (ModelError, VideoError, OutputError) as error:
         raise click.ClickException(str(error)) from None
     except KeyboardInterrupt:
@@ -61,7 +62,7 @@ def main(video, output, model, provider, height, multi_scale, output_format, ren
 
 
 def run(video_path, output, model, provider, height, multi_scale, output_format, render,
-        start, max_frames, occlusion_memory, no_shot_detection, quiet):
+        start, max_frames, reacquire_seconds, no_shot_detection, quiet):
     from dataclasses import replace
 
     from tqdm import tqdm
@@ -77,8 +78,8 @@ def run(video_path, output, model, provider, height, multi_scale, output_format,
         check_writable(render)
     source = open_video(video_path)
     options = TrackerOptions()
-    if occlusion_memory is not None:
-        options = replace(options, max_missing=occlusion_memory)
+    if reacquire_seconds is not None:
+        options = replace(options, reacquire_seconds=reacquire_seconds)
     tracker = Tracker(model, provider=provider, height=height, multi_scale=multi_scale,
                       options=options, detect_shots=not no_shot_detection)
 

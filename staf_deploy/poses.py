@@ -1,9 +1,11 @@
-"""Pose assembly, the paper's Algorithm 1: heatmap peaks joined into people by their PAF scores.
+"""The decoder: fields -> poses. Heatmap peaks joined into people by their PAF scores (the
+paper's Algorithm 1), no identities (those are staf_deploy.tracks').
 
-Coordinates are grid coordinates (cell (i, j) has its centre at x=j, y=i). The thresholds are
-parameters with no defaults here: `staf_deploy.tracks.TrackerOptions` is where their values live.
+Coordinates are grid coordinates (cell (i, j) has its centre at x=j, y=i). The thresholds'
+values live in DecoderOptions; the functions below take them as parameters.
 """
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -31,8 +33,9 @@ def peaks_by_keypoint(heatmaps, num_keypoints, keypoint_threshold):
 
 
 @njit(cache=True)
-def segments_for_limbs(offsets, limb_a, limb_b):
-    """Every (peak of a, peak of b) pair of every limb (a, b): (limb, peak_a, peak_b) int64 arrays."""
+def segments_for_limbs(peaks, offsets, limb_a, limb_b, max_length):
+    """Every (peak of a, peak of b) pair of every limb (a, b) at most `max_length` apart:
+    (limb, peak_a, peak_b) int64 arrays."""
     total = 0
     for l in range(limb_a.shape[0]):
         a, b = limb_a[l], limb_b[l]
@@ -40,21 +43,26 @@ def segments_for_limbs(offsets, limb_a, limb_b):
     limb = np.empty(total, dtype=np.int64)
     peak_a = np.empty(total, dtype=np.int64)
     peak_b = np.empty(total, dtype=np.int64)
+    reach = max_length * max_length
     n = 0
     for l in range(limb_a.shape[0]):
         for i in range(offsets[limb_a[l]], offsets[limb_a[l] + 1]):
             for j in range(offsets[limb_b[l]], offsets[limb_b[l] + 1]):
-                limb[n], peak_a[n], peak_b[n] = l, i, j
-                n += 1
-    return limb, peak_a, peak_b
+                dx, dy = peaks[j, 0] - peaks[i, 0], peaks[j, 1] - peaks[i, 1]
+                if dx * dx + dy * dy <= reach:
+                    limb[n], peak_a[n], peak_b[n] = l, i, j
+                    n += 1
+    return limb[:n], peak_a[:n], peak_b[:n]
 
 
 def limb_candidates(peaks, offsets, pafs, limbs, paf_channels, *, stride, paf_threshold,
-                    paf_min_fraction):
-    """All peak pairs of every limb scored by the PAF line integral; kept when at least
-    `paf_min_fraction` of the samples exceed `paf_threshold` and the score is positive."""
+                    paf_min_fraction, max_length=np.inf):
+    """All peak pairs of every limb no longer than `max_length`, scored by the PAF line
+    integral; kept when at least `paf_min_fraction` of the samples exceed `paf_threshold` and
+    the score is positive."""
     limbs = np.asarray(limbs, dtype=np.int64).reshape(-1, 2)
-    limb, peak_a, peak_b = segments_for_limbs(offsets, limbs[:, 0], limbs[:, 1])
+    limb, peak_a, peak_b = segments_for_limbs(peaks, offsets, limbs[:, 0], limbs[:, 1],
+                                              float(max_length))
     channels = np.asarray(paf_channels, dtype=np.int64).reshape(-1, 2)
     scores, passed = score_segments(
         np.ascontiguousarray(pafs, dtype=np.float32), peaks[peak_a, :2], peaks[peak_b, :2],
@@ -141,13 +149,60 @@ def assemble_poses(peaks, candidates, limbs, num_keypoints, *, min_parts, min_pe
     return keypoints, scores.astype(np.float32)
 
 
-def decode_poses(heatmaps, pafs, skeleton, *, keypoint_threshold, stride, paf_threshold,
-                 paf_min_fraction, min_parts, min_person_score):
-    """One frame's poses from its heatmaps (K+1, h, w) and PAFs (2*limbs, h, w), no tracking."""
-    num_keypoints = len(skeleton["keypoints"])
-    peaks, offsets = peaks_by_keypoint(heatmaps, num_keypoints, keypoint_threshold)
-    candidates = limb_candidates(
-        peaks, offsets, pafs, skeleton["limbs"], skeleton["paf_channels"], stride=stride,
-        paf_threshold=paf_threshold, paf_min_fraction=paf_min_fraction)
-    return assemble_poses(peaks, candidates, skeleton["limbs"], num_keypoints,
-                          min_parts=min_parts, min_person_score=min_person_score)
+@dataclass(frozen=True)
+class DecoderOptions:
+    """Every threshold of the decoder."""
+
+    # Peaks: heatmap value a keypoint must exceed (OpenPose: 0.05).
+    keypoint_threshold: float = 0.05
+    # PAF line integral: a sample counts when its dot exceeds paf_threshold; a candidate limb
+    # needs paf_min_fraction of its samples to count and a positive score (OpenPose: 0.05, 0.8).
+    paf_threshold: float = 0.05
+    paf_min_fraction: float = 0.8
+    # Pairs of peaks further apart than this fraction of the grid's height are not scored as a
+    # limb. OpenPose's score already penalises a limb longer than half the height (and the
+    # penalty reaches -1 at a quarter of ... no: it grows as the limb does); a limb as long as
+    # the whole picture is no limb of a person who is in it, and in a crowd such pairs are most
+    # of the work.
+    max_limb_length: float = 1.0
+    # A person needs min_parts keypoints and a mean score (OpenPose's: keypoint confidences plus
+    # limb scores, over keypoints) of min_person_score (OpenPose: 3, 0.4).
+    min_parts: int = 3
+    min_person_score: float = 0.4
+
+
+class Poses(NamedTuple):
+    """One frame's decoded people, strongest first, in grid coordinates."""
+    keypoints: np.ndarray  # (N, K, 3) float32 [x, y, confidence], zeros where missing
+    scores: np.ndarray     # (N,) float32
+
+
+class Decoder:
+    """Fields -> poses for one skeleton at one network stride (both from the model card).
+
+    `reweigh`, if given to a call, takes and returns the scored LimbCandidates with the peaks,
+    before assembly: the tracker's hook for transitivity.
+    """
+
+    def __init__(self, skeleton, stride, options=DecoderOptions()):
+        self.skeleton = skeleton
+        self.stride = stride
+        self.options = options
+        self.num_keypoints = len(skeleton["keypoints"])
+        self.limbs = np.asarray(skeleton["limbs"], dtype=np.int64).reshape(-1, 2)
+        self.paf_channels = np.asarray(skeleton["paf_channels"], dtype=np.int64).reshape(-1, 2)
+
+    def __call__(self, heatmaps, pafs, reweigh=None):
+        """heatmaps (K+1, h, w), PAFs (2*limbs, h, w) at grid resolution -> Poses."""
+        options = self.options
+        peaks, offsets = peaks_by_keypoint(heatmaps, self.num_keypoints, options.keypoint_threshold)
+        candidates = limb_candidates(
+            peaks, offsets, pafs, self.limbs, self.paf_channels, stride=self.stride,
+            paf_threshold=options.paf_threshold, paf_min_fraction=options.paf_min_fraction,
+            max_length=options.max_limb_length * heatmaps.shape[1])
+        if reweigh is not None:
+            candidates = reweigh(candidates, peaks)
+        keypoints, scores = assemble_poses(
+            peaks, candidates, self.limbs, self.num_keypoints,
+            min_parts=options.min_parts, min_person_score=options.min_person_score)
+        return Poses(keypoints, scores)

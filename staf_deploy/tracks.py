@@ -1,34 +1,26 @@
-"""The online tracker: poses from each frame's fields, identities carried by the TAFs.
+"""The tracker: poses + TAFs -> identities, with re-acquisition of people lost for a while.
 
-Per frame: peaks and PAF candidates (optionally reweighed through the previous poses' TAFs, the
-paper's transitivity), Algorithm 1 assembly, then each person takes the id most of its keypoints'
-best TAF links point to. Everything is in grid coordinates (cell (i, j) centred at x=j, y=i).
+Per frame, after the decoder (staf_deploy.poses.Decoder) has made the poses: each person takes
+the id most of its keypoints' best TAF links point to; a tracklet the TAFs did not claim can
+still take a person found where it was predicted to be (its last pose moved on at its last
+velocity), or, once it has been lost for a frame or more, one that looks the same (colour
+histograms of torso and legs, staf_deploy.appearance). A tracklet unseen for longer than
+`reacquire_seconds` ends. Positions are in grid coordinates (cell (i, j) centred at x=j, y=i),
+time in seconds.
 """
 
 from dataclasses import dataclass
 
 import numpy as np
 
+from staf_deploy.appearance import similarity
 from staf_deploy.kernels import score_segments
-from staf_deploy.poses import assemble_poses, limb_candidates, peaks_by_keypoint
 
 
 @dataclass(frozen=True)
 class TrackerOptions:
-    """Every threshold of the decoder and tracker. Distances are in grid cells (x stride = input px)."""
+    """Every threshold of the tracker. Distances are in grid cells (x stride = input px)."""
 
-    # Peaks: heatmap value a keypoint must exceed (OpenPose: 0.05).
-    keypoint_threshold: float = 0.05
-    # Network output stride; the line integral's sample count is taken in input pixels.
-    stride: int = 8
-    # PAF line integral: a sample counts when its dot exceeds paf_threshold; a candidate limb
-    # needs paf_min_fraction of its samples to count and a positive score (OpenPose: 0.05, 0.8).
-    paf_threshold: float = 0.05
-    paf_min_fraction: float = 0.8
-    # A person needs min_parts keypoints and a mean score (OpenPose's: keypoint confidences plus
-    # limb scores, over keypoints) of min_person_score (OpenPose: 3, 0.4).
-    min_parts: int = 3
-    min_person_score: float = 0.4
     # TAF line integral: a link counts when taf_min_fraction of its samples exceed taf_threshold
     # (OpenPose's STAF: 0.05 and 95 %).
     taf_threshold: float = 0.05
@@ -40,22 +32,36 @@ class TrackerOptions:
     # with more than min_keypoints_new keypoints starts a tracklet (OpenPose's STAF: 5 and 5).
     min_votes: int = 5
     min_keypoints_new: int = 5
-    # Occlusion memory: frames an unmatched tracklet is kept and may be matched again.
-    # 0 = OpenPose's STAF, which deletes it at once.
-    max_missing: int = 10
-    # Fallback for tracklets the TAF votes did not claim (a person back from an occlusion, whose
-    # previous-frame TAF is gone): match an unclaimed person whose keypoints lie within
-    # reidentify_distance on average of the tracklet's pose moved on at its last velocity, over
-    # at least reidentify_min_keypoints shared keypoints. False = TAF votes only.
+    # Re-acquisition: seconds a tracklet no person matched is kept, to be matched again (by
+    # position or by looks). 0 = OpenPose's STAF, which deletes it at once.
+    reacquire_seconds: float = 2.0
+    # Frames a matched tracklet remembers (moved on at its velocity) keypoints it no longer sees.
+    keypoint_memory: int = 10
+    # Re-identification by position, for tracklets the TAF votes did not claim (a person back
+    # from an occlusion, whose previous-frame TAF is gone): an unclaimed person whose keypoints
+    # lie within reidentify_distance on average of the tracklet's predicted pose, over at least
+    # reidentify_min_keypoints shared keypoints. The gate grows by reidentify_spread tracklet
+    # heights per second lost: the longer the gap, the less the prediction is worth.
     reidentify_by_distance: bool = True
     reidentify_distance: float = 3.0
     reidentify_min_keypoints: int = 3
+    reidentify_spread: float = 0.5
+    # Re-identification by looks, for tracklets lost for a frame or more: a person whose
+    # appearance similarity (Bhattacharyya coefficient of the colour histograms, 1 = same) is at
+    # least appearance_similarity and who is within appearance_reach tracklet heights per second
+    # lost (plus one height) of where the tracklet was last seen.
+    reidentify_by_appearance: bool = True
+    appearance_similarity: float = 0.85
+    appearance_reach: float = 1.5
+    # At a shot change the recurrent state is reset. Keep the tracklets (True) for
+    # re-identification by looks only (positions mean nothing after a true cut), or drop them.
+    keep_tracks_at_shot_change: bool = True
     # Transitivity (the paper's Eq. for L^{t,n}): a candidate limb k -> k' gets the score
     # (1 - alpha) * TAF(K_k of tracklet n at t-1 -> K_k' at t) + alpha * PAF(K_k -> K_k' at t),
     # n being the tracklet whose keypoint k at t-1 lies within transitivity_radius of the
     # candidate's K_k (for a TAF link k' -> k the roles swap). Needs the topology to hold such a
-    # link (B or C). alpha = 1 is PAF only, i.e. off, the default: with exact fields PAFs are
-    # never ambiguous, and on network fields its value has yet to be measured.
+    # link (B or C). alpha = 1 is PAF only, i.e. off, the default: on vtest.avi with Model I it
+    # added id switches (docs/tracker_switches.json).
     transitivity_alpha: float = 1.0
     transitivity_radius: float = 2.0
 
@@ -70,6 +76,18 @@ def _boxes(poses):
                      np.where(present, y, -np.inf).max(axis=1, initial=-np.inf)], axis=1)
 
 
+
+def _heights(poses):
+    """(N,) height of each pose's keypoint box, at least one cell."""
+    boxes = _boxes(poses)
+    return np.maximum(np.nan_to_num(boxes[:, 3] - boxes[:, 1], neginf=0.0, posinf=0.0), 1.0)
+
+
+def _centres(poses):
+    boxes = _boxes(poses)
+    return np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], axis=1)
+
+
 @dataclass
 class TrackedPoses:
     """One frame's tracked people, strongest first."""
@@ -79,18 +97,20 @@ class TrackedPoses:
 
 
 class PoseTracker:
-    """Online multi-person pose tracker over per-frame heatmaps, PAFs and TAFs.
+    """Online identities for decoded poses, carried by the TAFs and re-acquired after a gap.
 
     `taf_links` lists (keypoint at t-1, keypoint at t) per TAF link, link i in TAF channels
-    (2i, 2i+1), as `staf_deploy.skeletons.taf_links` makes them.
+    (2i, 2i+1), as `staf_deploy.skeletons.taf_links` makes them; `stride` is the network's (the
+    line integral's sample count is taken in input pixels). Both come from the model card.
     """
 
-    def __init__(self, skeleton, taf_links, options=TrackerOptions()):
-        self.skeleton = skeleton
+    ASSUMED_FPS = 25.0  # the clock when step() is given no time
+
+    def __init__(self, skeleton, taf_links, stride, options=TrackerOptions()):
         self.options = options
+        self.stride = stride
         self.num_keypoints = len(skeleton["keypoints"])
         self.limbs = np.asarray(skeleton["limbs"], dtype=np.int64).reshape(-1, 2)
-        self.paf_channels = np.asarray(skeleton["paf_channels"], dtype=np.int64).reshape(-1, 2)
         links = np.asarray(taf_links, dtype=np.int64).reshape(-1, 2)
         self.link_from, self.link_to = links[:, 0], links[:, 1]
         self.link_channels = np.stack([2 * np.arange(len(links)), 2 * np.arange(len(links)) + 1], 1)
@@ -102,34 +122,57 @@ class PoseTracker:
         self.reset()
 
     def reset(self):
-        """Forget every tracklet (first frame, shot change). Ids keep counting up, so an id is
-        never reused within one tracker."""
+        """Forget every tracklet (a new video). Ids keep counting up, so an id is never reused
+        within one tracker."""
+        self.frames_seen = 0
         self.track_ids = np.zeros(0, dtype=np.int64)
         self.track_poses = np.zeros((0, self.num_keypoints, 3), dtype=np.float32)
         self.track_age = np.zeros((0, self.num_keypoints), dtype=np.int64)
         self.track_velocity = np.zeros((0, 2), dtype=np.float32)
-        self.track_missing = np.zeros(0, dtype=np.int64)
+        self.track_missing = np.zeros(0, dtype=np.int64)  # frames since last matched
+        self.track_last_seen = np.zeros(0, dtype=np.float64)  # seconds
+        self.track_height = np.zeros(0, dtype=np.float32)
+        self.track_looks = None  # (M, parts, bins) once a step has brought appearances
+        self.track_after_cut = np.zeros(0, dtype=bool)
 
-    def step(self, heatmaps, pafs, tafs):
-        """Decode and track one frame: heatmaps (K+1, h, w), PAFs (2*limbs, h, w), TAFs
-        (2*links, h, w), float32 at grid resolution."""
-        options = self.options
+    def shot_change(self):
+        """A new shot starts: TAFs and positions no longer link to the tracklets. They are kept
+        for re-identification by looks, or dropped (options.keep_tracks_at_shot_change)."""
+        if not self.options.keep_tracks_at_shot_change:
+            last_id = self.next_id
+            self.reset()
+            self.next_id = last_id
+            return
+        self.track_after_cut[:] = True
+        self.track_velocity[:] = 0.0
+
+    def transitivity(self, tafs):
+        """The decoder's reweigh hook for this frame's TAFs, or None when transitivity is off."""
+        if self.options.transitivity_alpha >= 1.0 or not self._recent().any():
+            return None
         tafs = np.ascontiguousarray(tafs, dtype=np.float32)
-        peaks, offsets = peaks_by_keypoint(heatmaps, self.num_keypoints, options.keypoint_threshold)
-        candidates = limb_candidates(
-            peaks, offsets, pafs, self.limbs, self.paf_channels, stride=options.stride,
-            paf_threshold=options.paf_threshold, paf_min_fraction=options.paf_min_fraction)
-        if options.transitivity_alpha < 1.0 and len(self.track_ids):
-            candidates = self._reweigh_by_transitivity(candidates, peaks, tafs)
-        keypoints, scores = assemble_poses(
-            peaks, candidates, self.limbs, self.num_keypoints,
-            min_parts=options.min_parts, min_person_score=options.min_person_score)
-        ids = self._associate(keypoints, tafs)
+        return lambda candidates, peaks: self._reweigh_by_transitivity(candidates, peaks, tafs)
+
+    def step(self, keypoints, scores, tafs, time=None, appearance=None):
+        """Identities for one frame's poses: keypoints (N, K, 3) and scores (N,) from the
+        decoder, TAFs (2*links, h, w) float32 at grid resolution (None: the first frame of a
+        shot, nothing to link to), time in seconds (None: frames at ASSUMED_FPS), appearance
+        (N, parts, bins) from staf_deploy.appearance.describe, or None."""
+        if time is None:
+            time = self.frames_seen / self.ASSUMED_FPS
+        self.frames_seen += 1
+        if appearance is not None and self.track_looks is None:
+            self.track_looks = np.zeros((len(self.track_ids), *appearance.shape[1:]), np.float32)
+        ids = self._associate(keypoints, tafs, time, appearance)
         return TrackedPoses(ids=ids, keypoints=keypoints, scores=scores)
+
+    def _recent(self):
+        """Tracklets TAFs may link to: seen within keypoint_memory frames, in this shot."""
+        return (self.track_missing <= self.options.keypoint_memory) & ~self.track_after_cut
 
     def _reweigh_by_transitivity(self, candidates, peaks, tafs):
         alpha, options = self.options.transitivity_alpha, self.options
-        recent = self.track_missing == 0
+        recent = (self.track_missing == 0) & ~self.track_after_cut
         previous = self.track_poses[recent]
         if len(previous) == 0 or len(candidates.score) == 0:
             return candidates
@@ -157,14 +200,14 @@ class PoseTracker:
         taf_scores, _ = score_segments(
             tafs, np.ascontiguousarray(starts), peaks[target_peak, :2],
             self.link_channels[link, 0], self.link_channels[link, 1],
-            float(options.stride), float(options.taf_threshold), 0.0)
+            float(self.stride), float(options.taf_threshold), 0.0)
         score = candidates.score.copy()
         score[has_path] = (1.0 - alpha) * taf_scores + alpha * score[has_path]
         return candidates._replace(score=score)
 
-    def _link_scores(self, keypoints, tafs):
-        """(M, N, links) TAF scores from each tracklet's last pose to each person; -1 where a
-        link is missing or fails the fraction test."""
+    def _link_scores(self, keypoints, tafs, linkable):
+        """(M, N, links) TAF scores from each linkable tracklet's last pose to each person; -1
+        where a link is missing or fails the fraction test."""
         options = self.options
         previous = self.track_poses
         scores = np.full((len(previous), len(keypoints), len(self.link_from)), -1.0, np.float32)
@@ -173,7 +216,8 @@ class PoseTracker:
         before, now = _boxes(previous), _boxes(keypoints)
         margin = options.taf_search_margin
         near_track, near_person = np.nonzero(
-            (before[:, None, 0] - margin <= now[None, :, 2])
+            linkable[:, None]
+            & (before[:, None, 0] - margin <= now[None, :, 2])
             & (now[None, :, 0] <= before[:, None, 2] + margin)
             & (before[:, None, 1] - margin <= now[None, :, 3])
             & (now[None, :, 1] <= before[:, None, 3] + margin))
@@ -186,7 +230,7 @@ class PoseTracker:
         values, passed = score_segments(
             tafs, previous[track, self.link_from[link], :2], keypoints[person, self.link_to[link], :2],
             self.link_channels[link, 0], self.link_channels[link, 1],
-            float(options.stride), float(options.taf_threshold), float(options.taf_min_fraction))
+            float(self.stride), float(options.taf_threshold), float(options.taf_min_fraction))
         passed &= values > options.taf_threshold
         scores[track[passed], person[passed], link[passed]] = values[passed]
         return scores
@@ -195,7 +239,7 @@ class PoseTracker:
         """Each keypoint of each person votes for the tracklet its best TAF link comes from.
         Returns (N, M) vote counts and summed winning scores."""
         num_tracks, num_people = len(self.track_ids), len(keypoints)
-        link_scores = self._link_scores(keypoints, tafs)
+        link_scores = self._link_scores(keypoints, tafs, self._recent())
         best_into_keypoint = np.full((num_tracks, num_people, self.num_keypoints), -1.0, np.float32)
         for link, target in enumerate(self.link_to):
             np.maximum(best_into_keypoint[:, :, target], link_scores[:, :, link],
@@ -209,11 +253,11 @@ class PoseTracker:
         np.add.at(score_sum, (person, winner[person, keypoint]), winning_score[person, keypoint])
         return votes, score_sum
 
-    def _reidentify(self, keypoints, person_track, claimed):
-        """Distance-gated matches of unclaimed persons to unclaimed tracklets."""
+    def _reidentify(self, keypoints, person_track, claimed, time):
+        """Distance-gated matches of unclaimed persons to unclaimed tracklets of this shot."""
         options = self.options
         free_people = np.flatnonzero(person_track < 0)
-        free_tracks = np.flatnonzero(~claimed)
+        free_tracks = np.flatnonzero(~claimed & ~self.track_after_cut)
         if len(free_people) == 0 or len(free_tracks) == 0:
             return
         tracks, people = self.track_poses[free_tracks], keypoints[free_people]
@@ -223,40 +267,69 @@ class PoseTracker:
         distance = np.linalg.norm(predicted[:, None] - people[None, :, :, :2], axis=-1)
         num_shared = shared.sum(axis=-1)
         mean_distance = np.where(shared, distance, 0.0).sum(axis=-1) / np.maximum(num_shared, 1)
+        lost_for = time - self.track_last_seen[free_tracks]
+        gate = options.reidentify_distance + options.reidentify_spread * \
+            self.track_height[free_tracks] * np.maximum(lost_for, 0.0)
         acceptable = (num_shared >= options.reidentify_min_keypoints) & (
-            mean_distance <= options.reidentify_distance)
+            mean_distance <= gate[:, None])
         # Pairs sharing too few keypoints (mean distance 0 by the division) must not sort first.
-        mean_distance = np.where(acceptable, mean_distance, np.inf)
-        nearest_first = np.unravel_index(np.argsort(mean_distance, axis=None), mean_distance.shape)
-        for t, p in zip(*nearest_first):
+        self._greedy(np.where(acceptable, mean_distance, np.inf), acceptable, free_tracks,
+                     free_people, person_track, claimed)
+
+    def _reidentify_by_looks(self, keypoints, appearance, person_track, claimed, time):
+        """Appearance matches of unclaimed persons to tracklets lost for a frame or more."""
+        options = self.options
+        free_people = np.flatnonzero(person_track < 0)
+        lost = (self.track_missing >= 1) | self.track_after_cut
+        free_tracks = np.flatnonzero(~claimed & lost)
+        if len(free_people) == 0 or len(free_tracks) == 0:
+            return
+        alike = similarity(self.track_looks[free_tracks], appearance[free_people])  # (T, P)
+        moved = np.linalg.norm(self._track_centres[free_tracks][:, None]
+                               - _centres(keypoints[free_people])[None], axis=-1)
+        lost_for = time - self.track_last_seen[free_tracks]
+        reach = self.track_height[free_tracks] * (1.0 + options.appearance_reach * lost_for)
+        within = (moved <= reach[:, None]) | self.track_after_cut[free_tracks][:, None]
+        acceptable = within & (alike >= options.appearance_similarity)
+        self._greedy(np.where(acceptable, -alike, np.inf), acceptable, free_tracks, free_people,
+                     person_track, claimed)
+
+    @staticmethod
+    def _greedy(cost, acceptable, tracks, people, person_track, claimed):
+        """Match (tracks[t], people[p]) pairs cheapest first, each at most once."""
+        order = np.unravel_index(np.argsort(cost, axis=None, kind="stable"), cost.shape)
+        for t, p in zip(*order):
             if not acceptable[t, p]:
                 break
-            track, person = free_tracks[t], free_people[p]
+            track, person = tracks[t], people[p]
             if claimed[track] or person_track[person] >= 0:
                 continue
             claimed[track] = True
             person_track[person] = track
 
-    def _associate(self, keypoints, tafs):
+    def _associate(self, keypoints, tafs, time, appearance):
         """Track ids for this frame's persons; updates the tracklets."""
         options = self.options
         num_people, num_tracks = len(keypoints), len(self.track_ids)
         person_track = np.full(num_people, -1, dtype=np.int64)
         claimed = np.zeros(num_tracks, dtype=bool)
         if num_people and num_tracks:
-            votes, score_sum = self._vote(keypoints, tafs)
-            person, track = np.nonzero(votes >= options.min_votes)
-            for i in np.lexsort((-score_sum[person, track], -votes[person, track])):
-                if person_track[person[i]] < 0 and not claimed[track[i]]:
-                    person_track[person[i]] = track[i]
-                    claimed[track[i]] = True
+            if tafs is not None:
+                votes, score_sum = self._vote(keypoints, np.ascontiguousarray(tafs, np.float32))
+                person, track = np.nonzero(votes >= options.min_votes)
+                for i in np.lexsort((-score_sum[person, track], -votes[person, track])):
+                    if person_track[person[i]] < 0 and not claimed[track[i]]:
+                        person_track[person[i]] = track[i]
+                        claimed[track[i]] = True
             if options.reidentify_by_distance:
-                self._reidentify(keypoints, person_track, claimed)
+                self._reidentify(keypoints, person_track, claimed, time)
+            if options.reidentify_by_appearance and appearance is not None:
+                self._reidentify_by_looks(keypoints, appearance, person_track, claimed, time)
 
         ids = np.full(num_people, -1, dtype=np.int64)
         matched = person_track >= 0
         ids[matched] = self.track_ids[person_track[matched]]
-        self._update_matched(keypoints, person_track, matched)
+        self._update_matched(keypoints, person_track, matched, time, appearance)
 
         keypoint_counts = (keypoints[:, :, 2] > 0).sum(axis=1)
         newcomers = np.flatnonzero(~matched & (keypoint_counts > options.min_keypoints_new))
@@ -264,26 +337,43 @@ class PoseTracker:
         self.next_id += len(newcomers)
 
         self.track_missing[~claimed] += 1
-        kept = self.track_missing <= options.max_missing
-        self.track_ids = np.concatenate([self.track_ids[kept], ids[newcomers]])
-        self.track_poses = np.concatenate([self.track_poses[kept], keypoints[newcomers]])
-        self.track_age = np.concatenate(
-            [self.track_age[kept], np.zeros((len(newcomers), self.num_keypoints), np.int64)])
-        self.track_velocity = np.concatenate(
-            [self.track_velocity[kept], np.zeros((len(newcomers), 2), np.float32)])
-        self.track_missing = np.concatenate(
-            [self.track_missing[kept], np.zeros(len(newcomers), dtype=np.int64)])
+        kept = claimed | (time - self.track_last_seen <= options.reacquire_seconds)
+        if options.reacquire_seconds <= 0:
+            kept = claimed
+        self._keep_and_add(kept, ids[newcomers], keypoints[newcomers], time,
+                           None if appearance is None else appearance[newcomers])
         return ids
 
-    def _update_matched(self, keypoints, person_track, matched):
+    def _keep_and_add(self, kept, new_ids, new_poses, time, new_looks):
+        count = len(new_ids)
+        self.track_ids = np.concatenate([self.track_ids[kept], new_ids])
+        self.track_poses = np.concatenate([self.track_poses[kept], new_poses])
+        self.track_age = np.concatenate(
+            [self.track_age[kept], np.zeros((count, self.num_keypoints), np.int64)])
+        self.track_velocity = np.concatenate(
+            [self.track_velocity[kept], np.zeros((count, 2), np.float32)])
+        self.track_missing = np.concatenate([self.track_missing[kept], np.zeros(count, np.int64)])
+        self.track_last_seen = np.concatenate([self.track_last_seen[kept], np.full(count, time)])
+        self.track_height = np.concatenate([self.track_height[kept], _heights(new_poses)])
+        self.track_after_cut = np.concatenate([self.track_after_cut[kept], np.zeros(count, bool)])
+        if self.track_looks is not None:
+            looks = new_looks if new_looks is not None else \
+                np.zeros((count, *self.track_looks.shape[1:]), np.float32)
+            self.track_looks = np.concatenate([self.track_looks[kept], looks])
+
+    @property
+    def _track_centres(self):
+        return _centres(self.track_poses)
+
+    def _update_matched(self, keypoints, person_track, matched, time, appearance):
         """A matched tracklet takes the person's keypoints; the ones not seen now are remembered,
-        moved on at the tracklet's velocity, for up to max_missing frames (for re-identification
-        after a partial occlusion)."""
+        moved on at the tracklet's velocity, for up to keypoint_memory frames (for
+        re-identification after a partial occlusion). Its looks are a running average."""
         tracks = person_track[matched]
         new_poses = keypoints[matched]
         old_poses = self.track_poses[tracks]
         seen_now = new_poses[:, :, 2] > 0
-        shared = (old_poses[:, :, 2] > 0) & seen_now
+        shared = (old_poses[:, :, 2] > 0) & seen_now & ~self.track_after_cut[tracks][:, None]
         num_shared = shared.sum(axis=1)
         displacement = np.where(shared[..., None], new_poses[:, :, :2] - old_poses[:, :, :2], 0.0)
         steps = (self.track_missing[tracks] + 1)[:, None]
@@ -293,8 +383,18 @@ class PoseTracker:
         remembered = old_poses.copy()
         remembered[:, :, :2] += steps[:, :, None] * velocity[:, None, :]
         age = self.track_age[tracks] + steps
-        remembered[age > self.options.max_missing] = 0.0
+        remembered[(age > self.options.keypoint_memory) | self.track_after_cut[tracks][:, None]] = 0.0
         self.track_poses[tracks] = np.where(seen_now[..., None], new_poses, remembered)
         self.track_age[tracks] = np.where(seen_now, 0, age)
         self.track_velocity[tracks] = velocity
         self.track_missing[tracks] = 0
+        self.track_last_seen[tracks] = time
+        self.track_height[tracks] = _heights(new_poses)
+        self.track_after_cut[tracks] = False
+        if appearance is not None and len(tracks):
+            new_looks = appearance[matched]
+            old_looks = self.track_looks[tracks]
+            seen = new_looks.sum(axis=-1, keepdims=True) > 0
+            known = old_looks.sum(axis=-1, keepdims=True) > 0
+            self.track_looks[tracks] = np.where(
+                seen, np.where(known, 0.8 * old_looks + 0.2 * new_looks, new_looks), old_looks)

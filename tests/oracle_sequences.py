@@ -20,6 +20,7 @@ from staf_deploy.skeletons import SKELETONS
 
 SKELETON = SKELETONS["COCO-18"]
 GRID_HW = (46, 82)  # a 368 x 656 input at stride 8
+STRIDE = 8
 SIGMA = 1.0
 LIMB_WIDTH = 1.0
 OCCLUSION_MARGIN = 3.5

@@ -3,14 +3,10 @@
 import numpy as np
 
 from oracle_sequences import GRID_HW, SKELETON, Walker, oracle_fields, sequence_poses
-from staf_deploy.poses import LimbCandidates, assemble_poses, decode_poses
+from staf_deploy.poses import Decoder, LimbCandidates, assemble_poses
 from staf_deploy.skeletons import taf_links
-from staf_deploy.tracks import TrackerOptions
 
-OPTIONS = TrackerOptions()
-DECODER = dict(keypoint_threshold=OPTIONS.keypoint_threshold, stride=OPTIONS.stride,
-               paf_threshold=OPTIONS.paf_threshold, paf_min_fraction=OPTIONS.paf_min_fraction,
-               min_parts=OPTIONS.min_parts, min_person_score=OPTIONS.min_person_score)
+DECODER = Decoder(SKELETON, 8)
 
 
 def test_decodes_every_person_of_exact_fields():
@@ -19,7 +15,7 @@ def test_decodes_every_person_of_exact_fields():
     poses = sequence_poses(walkers, 4)[3]
     assert (poses[:, :, 2] > 0).all()
     heatmaps, pafs, _ = oracle_fields(poses, np.zeros_like(poses), taf_links(SKELETON, "B"))
-    keypoints, scores = decode_poses(heatmaps, pafs, SKELETON, **DECODER)
+    keypoints, scores = DECODER(heatmaps, pafs)
     assert keypoints.shape == (4, 18, 3) and scores.shape == (4,)
     # Confidence is the peak cell's value: at most half a cell off per axis, so >= exp(-0.25).
     assert (keypoints[:, :, 2] >= np.exp(-0.25) - 1e-6).all()
@@ -34,8 +30,8 @@ def test_decodes_every_person_of_exact_fields():
 
 def test_empty_fields_give_no_people():
     num_keypoints = len(SKELETON["keypoints"])
-    keypoints, scores = decode_poses(np.zeros((num_keypoints + 1, *GRID_HW), np.float32),
-                                     np.zeros((38, *GRID_HW), np.float32), SKELETON, **DECODER)
+    keypoints, scores = DECODER(np.zeros((num_keypoints + 1, *GRID_HW), np.float32),
+                                np.zeros((38, *GRID_HW), np.float32))
     assert keypoints.shape == (0, num_keypoints, 3) and scores.shape == (0,)
 
 

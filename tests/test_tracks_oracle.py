@@ -16,9 +16,25 @@ import pytest
 import oracle_sequences as oracle
 from staf_deploy.field_rendering import render_segment_field
 from staf_deploy.skeletons import taf_links
+from staf_deploy.poses import Decoder, DecoderOptions
 from staf_deploy.tracks import PoseTracker, TrackerOptions
 
 TOLERANCE = 1.5 / 8
+
+
+class DecodeAndTrack:
+    """The Decoder and the PoseTracker on one frame's exact fields, as the pipeline joins them."""
+
+    def __init__(self, links, options=TrackerOptions(), skeleton=oracle.SKELETON):
+        self.decoder = Decoder(skeleton, oracle.STRIDE)
+        self.tracker = PoseTracker(skeleton, links, oracle.STRIDE, options)
+
+    def step(self, heatmaps, pafs, tafs, time=None):
+        poses = self.decoder(heatmaps, pafs, reweigh=self.tracker.transitivity(tafs))
+        return self.tracker.step(poses.keypoints, poses.scores, tafs, time)
+
+    def reset(self):
+        self.tracker.reset()
 
 
 @functools.lru_cache(maxsize=None)
@@ -31,7 +47,7 @@ def scenario_fields(name, topology):
 
 def track(name, topology, options=TrackerOptions()):
     poses, links, fields = scenario_fields(name, topology)
-    tracker = PoseTracker(oracle.SKELETON, links, options)
+    tracker = DecodeAndTrack(links, options)
     return poses, [tracker.step(*frame) for frame in fields]
 
 
@@ -74,7 +90,7 @@ def evaluate(poses, outputs, options=TrackerOptions()):
         matched = set()
         for person, pose in enumerate(truth):
             for rank, part in enumerate(connected_parts(pose[:, 2] > 0, limbs)):
-                if len(part) < options.min_parts:
+                if len(part) < DecoderOptions().min_parts:
                     continue
                 keypoints = sorted(part)
                 candidates = [o for o in range(len(out.ids))
@@ -140,7 +156,7 @@ def test_the_scenarios_hold_what_they_claim():
 
 def test_taf_votes_alone_carry_identity_with_topology_a_and_b():
     # No occlusion memory, no distance fallback: OpenPose's STAF tracker, on moving people.
-    baseline = TrackerOptions(max_missing=0, reidentify_by_distance=False)
+    baseline = TrackerOptions(reacquire_seconds=0.0, reidentify_by_distance=False)
     for topology in ("A", "B"):
         poses, outputs = track("parallel_walkers", topology, baseline)
         assert_perfect(evaluate(poses, outputs, baseline), poses.shape[1])
@@ -157,10 +173,10 @@ def test_topology_a_cannot_follow_a_still_person_by_taf_alone():
 
 @pytest.mark.parametrize("name", ["crossing", "still_person_occluded"])
 def test_occlusion_memory_keeps_the_id_of_a_hidden_person(name):
-    poses, outputs = track(name, "B", TrackerOptions(max_missing=0))
+    poses, outputs = track(name, "B", TrackerOptions(reacquire_seconds=0.0))
     report = evaluate(poses, outputs)
     assert report.id_switches != []  # deleted at once, back with a new id
-    poses, outputs = track(name, "B", TrackerOptions(max_missing=10))
+    poses, outputs = track(name, "B", TrackerOptions())
     assert_perfect(evaluate(poses, outputs), poses.shape[1])
 
 
@@ -172,7 +188,7 @@ def test_transitivity_keeps_exact_fields_exact():
 
 def test_reset_forgets_tracklets_and_keeps_ids_counting():
     poses, links, fields = scenario_fields("parallel_walkers", "B")
-    tracker = PoseTracker(oracle.SKELETON, links)
+    tracker = DecodeAndTrack(links)
     before = [tracker.step(*frame) for frame in fields[:5]]
     tracker.reset()
     heatmaps, pafs, _ = fields[5]
@@ -184,7 +200,7 @@ def test_reset_forgets_tracklets_and_keeps_ids_counting():
 
 def test_output_types():
     poses, links, fields = scenario_fields("parallel_walkers", "B")
-    out = PoseTracker(oracle.SKELETON, links).step(*fields[0])
+    out = DecodeAndTrack(links).step(*fields[0])
     assert out.ids.dtype == np.int64 and out.keypoints.dtype == np.float32
     assert out.scores.dtype == np.float32
     assert out.keypoints.shape == (len(out.ids), 18, 3) and out.scores.shape == (len(out.ids),)
@@ -209,7 +225,7 @@ def test_transitivity_resolves_an_ambiguous_paf():
     ambiguous[channels] = np.where(pafs[channels] != 0, 0.9 * pafs[channels], false_limb)
 
     def wrist_of_a(options):
-        tracker = PoseTracker(oracle.SKELETON, links, options)
+        tracker = DecodeAndTrack(links, options)
         for frame in fields[:-1]:
             tracker.step(*frame)
         out = tracker.step(heatmaps, ambiguous, tafs)
@@ -222,23 +238,19 @@ def test_transitivity_resolves_an_ambiguous_paf():
 
 
 def test_distance_fallback_is_not_blocked_by_a_tracklet_sharing_no_keypoints():
-    from staf_deploy.skeletons import SKELETONS, taf_links
-    from staf_deploy.tracks import PoseTracker
+    from staf_deploy.skeletons import SKELETONS
 
     skeleton = SKELETONS["COCO-18"]
-    tracker = PoseTracker(skeleton, taf_links(skeleton, "B"))
+    tracker = PoseTracker(skeleton, taf_links(skeleton, "B"), 8)
     upper = np.zeros((1, 18, 3), np.float32)
     upper[0, :8] = [[10, 5, 1], [10, 7, 1], [9, 7, 1], [9, 9, 1], [9, 11, 1], [11, 7, 1],
                     [11, 9, 1], [11, 11, 1]]
     legs = np.zeros((1, 18, 3), np.float32)
     legs[0, 8:14] = [[30, 12, 1], [30, 15, 1], [30, 18, 1], [32, 12, 1], [32, 15, 1],
                      [32, 18, 1]]
-    tracker.track_ids = np.array([7, 8])
-    tracker.track_poses = np.concatenate([legs, upper])
-    tracker.track_age = np.zeros((2, 18), np.int64)
-    tracker.track_velocity = np.zeros((2, 2), np.float32)
-    tracker.track_missing = np.zeros(2, np.int64)
+    tracker._keep_and_add(np.zeros(0, bool), np.array([7, 8]), np.concatenate([legs, upper]),
+                          0.0, None)
     person_track = np.array([-1])
     claimed = np.zeros(2, bool)
-    tracker._reidentify(upper + [[0.5, 0, 0]], person_track, claimed)
+    tracker._reidentify(upper + [[0.5, 0, 0]], person_track, claimed, 0.04)
     assert person_track.tolist() == [1] and claimed.tolist() == [False, True]

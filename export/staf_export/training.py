@@ -25,8 +25,7 @@ import torch
 import torch.nn.functional as F
 
 from staf_deploy.field_rendering import render_tafs
-from staf_deploy.poses import decode_poses
-from staf_deploy.tracks import TrackerOptions
+from staf_deploy.poses import Decoder, DecoderOptions
 from .network import STRIDE
 
 
@@ -81,7 +80,10 @@ class Labeller:
     """Model I's spatial stages: features, six-stage fields and decoded poses of a frame."""
     model_one: torch.nn.Module
     config: TrainingConfig
-    options: TrackerOptions = field(default_factory=TrackerOptions)
+    options: DecoderOptions = field(default_factory=DecoderOptions)
+
+    def __post_init__(self):
+        self.decoder = Decoder(self.model_one.skeleton, STRIDE, self.options)
 
     @torch.no_grad()
     def __call__(self, frame_bgr):
@@ -89,12 +91,7 @@ class Labeller:
         features = self.model_one.backbone(image.permute(0, 3, 1, 2).float().contiguous())
         pafs, heatmaps = self.model_one.multi_stage(features)
         heatmaps_np, pafs_np = heatmaps[0].numpy(), pafs[0].numpy()
-        keypoints, _ = decode_poses(
-            heatmaps_np, pafs_np, self.model_one.skeleton,
-            keypoint_threshold=self.options.keypoint_threshold, stride=STRIDE,
-            paf_threshold=self.options.paf_threshold,
-            paf_min_fraction=self.options.paf_min_fraction, min_parts=self.options.min_parts,
-            min_person_score=self.options.min_person_score)
+        keypoints, _ = self.decoder(heatmaps_np, pafs_np)
         return features[0].numpy(), pafs_np, heatmaps_np, keypoints
 
     def sure_poses(self, keypoints):

@@ -21,23 +21,24 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import oracle_sequences as oracle  # noqa: E402
 from staf_deploy.skeletons import taf_links  # noqa: E402
 from staf_deploy.poses import Decoder, DecoderOptions  # noqa: E402
-from staf_deploy.tracks import PoseTracker  # noqa: E402
+from staf_deploy.tracks import PoseTracker, TrackerOptions  # noqa: E402
 
 PEOPLE = (1, 2, 5, 10, 20, 40)
 
 
-def measure(num_people, num_frames, warmup, topology, decoder_options=DecoderOptions()):
+def measure(num_people, num_frames, warmup, topology, decoder_options=DecoderOptions(),
+            tracker_options=TrackerOptions()):
     walkers = oracle.spread_out(num_people)
     poses = oracle.sequence_poses(walkers, num_frames + warmup)
     links = taf_links(oracle.SKELETON, topology)
     fields = list(oracle.sequence_fields(poses, links))
     decoder = Decoder(oracle.SKELETON, oracle.STRIDE, decoder_options)
-    tracker = PoseTracker(oracle.SKELETON, links, oracle.STRIDE)
+    tracker = PoseTracker(oracle.SKELETON, links, oracle.STRIDE, tracker_options)
     milliseconds, people, tracked = [], [], []
     for index, (heatmaps, pafs, tafs) in enumerate(fields):
         start = time.perf_counter()
-        poses = decoder(heatmaps, pafs)
-        out = tracker.step(poses.keypoints, poses.scores, tafs if index else None)
+        decoded = decoder(heatmaps, pafs)
+        out = tracker.step(decoded.keypoints, decoded.scores, tafs if index else None)
         elapsed = 1000.0 * (time.perf_counter() - start)
         if index >= warmup:
             milliseconds.append(elapsed)

@@ -74,14 +74,31 @@ def number_of_samples(dx, dy, stride):
     return min(25, max(5, int(math.floor(math.sqrt(5.0 * longest) + 0.5))))
 
 
+def _visiting_strides(most):
+    """Per sample count n, the stride (from n // 2 + 1 up) that is coprime with n."""
+    strides = np.ones(most + 1, dtype=np.int64)
+    for n in range(2, most + 1):
+        stride = n // 2 + 1
+        while math.gcd(stride, n) != 1:
+            stride += 1
+        strides[n] = stride
+    return strides
+
+
+VISITING_STRIDES = _visiting_strides(25)
+
+
 @njit(cache=True)
 def line_integral(field_x, field_y, x0, y0, x1, y1, stride, threshold, min_fraction):
     """omega(p, q): the mean over samples of the segment p -> q of the field (nearest cell) dotted
     with the unit direction, plus OpenPose's long-segment penalty min(0.5*h/|q-p| - 1, 0).
 
     Returns (score, passed): passed when at least `min_fraction` of the samples have a dot above
-    `threshold`. Sampling stops as soon as that is out of reach (most wrong pairs fail within a
-    sample or two), and the score is then -inf. A zero-length segment has no samples above.
+    `threshold`. Sampling stops as soon as that is out of reach, and the score is then -inf.
+    The samples are visited middle first, then spread out (a stride coprime with their count),
+    not from the start: the start of a wrong pair sits on its own person's field, its middle
+    usually between people, so most wrong pairs fail within the first few samples. A
+    zero-length segment has no samples above.
     """
     height, width = field_x.shape
     dx, dy = x1 - x0, y1 - y0
@@ -91,9 +108,11 @@ def line_integral(field_x, field_y, x0, y0, x1, y1, stride, threshold, min_fract
     ux, uy = dx / length, dy / length
     samples = number_of_samples(dx, dy, stride)
     needed = min_fraction * samples
+    spread = VISITING_STRIDES[samples]
     total = 0.0
     below = 0
-    for s in range(samples):
+    for visit in range(samples):
+        s = (samples // 2 + visit * spread) % samples
         t = s / (samples - 1)
         j = min(width - 1, max(0, int(math.floor(x0 + t * dx + 0.5))))
         i = min(height - 1, max(0, int(math.floor(y0 + t * dy + 0.5))))

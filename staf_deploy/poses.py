@@ -160,11 +160,10 @@ class DecoderOptions:
     paf_threshold: float = 0.05
     paf_min_fraction: float = 0.8
     # Pairs of peaks further apart than this fraction of the grid's height are not scored as a
-    # limb. OpenPose's score already penalises a limb longer than half the height (and the
-    # penalty reaches -1 at a quarter of ... no: it grows as the limb does); a limb as long as
-    # the whole picture is no limb of a person who is in it, and in a crowd such pairs are most
-    # of the work.
-    max_limb_length: float = 1.0
+    # limb: the longest limbs (neck to hip, thigh, shin) are under a third of a person's height,
+    # so only a person much taller than the picture has longer ones. In a crowd such pairs are
+    # most of the decoder's work.
+    max_limb_length: float = 0.35
     # A person needs min_parts keypoints and a mean score (OpenPose's: keypoint confidences plus
     # limb scores, over keypoints) of min_person_score (OpenPose: 3, 0.4).
     min_parts: int = 3

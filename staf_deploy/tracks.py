@@ -28,6 +28,11 @@ class TrackerOptions:
     # TAF links are only scored between a tracklet and a person whose keypoint boxes come within
     # this many grid cells of each other (a TAF link spans at most a limb plus a frame's motion).
     taf_search_margin: float = 6.0
+    # Nor is a link scored that is longer than max_link_length times the tracklet's size (the
+    # larger side of its keypoint box) plus link_slack cells: a TAF link spans a limb plus a
+    # frame's motion. In a crowd the links between near neighbours are most of the work.
+    max_link_length: float = 1.0
+    link_slack: float = 2.0
     # A person takes a tracklet's id with at least min_votes keypoint votes; an unmatched person
     # with more than min_keypoints_new keypoints starts a tracklet (OpenPose's STAF: 5 and 5).
     min_votes: int = 5
@@ -83,6 +88,13 @@ def _heights(poses):
     return np.maximum(np.nan_to_num(boxes[:, 3] - boxes[:, 1], neginf=0.0, posinf=0.0), 1.0)
 
 
+def _sizes(poses):
+    """(N,) larger side of each pose's keypoint box."""
+    boxes = _boxes(poses)
+    sides = np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1])
+    return np.nan_to_num(sides, neginf=0.0, posinf=0.0)
+
+
 def _centres(poses):
     boxes = _boxes(poses)
     return np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], axis=1)
@@ -132,6 +144,7 @@ class PoseTracker:
         self.track_missing = np.zeros(0, dtype=np.int64)  # frames since last matched
         self.track_last_seen = np.zeros(0, dtype=np.float64)  # seconds
         self.track_height = np.zeros(0, dtype=np.float32)
+        self.track_size = np.zeros(0, dtype=np.float32)
         self.track_looks = None  # (M, parts, bins) once a step has brought appearances
         self.track_after_cut = np.zeros(0, dtype=bool)
 
@@ -205,12 +218,11 @@ class PoseTracker:
         score[has_path] = (1.0 - alpha) * taf_scores + alpha * score[has_path]
         return candidates._replace(score=score)
 
-    def _link_scores(self, keypoints, tafs, linkable):
-        """(M, N, links) TAF scores from each linkable tracklet's last pose to each person; -1
-        where a link is missing or fails the fraction test."""
+    def _links(self, keypoints, tafs, linkable):
+        """The TAF links that pass, from each linkable tracklet's last pose to each person:
+        (track, person, link, score) arrays."""
         options = self.options
         previous = self.track_poses
-        scores = np.full((len(previous), len(keypoints), len(self.link_from)), -1.0, np.float32)
         # Only pairs whose boxes come within the search margin can be linked: keeps the cost
         # linear in the number of people instead of quadratic.
         before, now = _boxes(previous), _boxes(keypoints)
@@ -224,33 +236,34 @@ class PoseTracker:
         both_present = (previous[near_track][:, self.link_from, 2] > 0) & (
             keypoints[near_person][:, self.link_to, 2] > 0)
         pair, link = np.nonzero(both_present)
-        if len(pair) == 0:
-            return scores
         track, person = near_track[pair], near_person[pair]
+        starts = previous[track, self.link_from[link], :2]
+        ends = keypoints[person, self.link_to[link], :2]
+        short = np.linalg.norm(ends - starts, axis=1) <= \
+            options.max_link_length * self.track_size[track] + options.link_slack
+        track, person, link = track[short], person[short], link[short]
         values, passed = score_segments(
-            tafs, previous[track, self.link_from[link], :2], keypoints[person, self.link_to[link], :2],
-            self.link_channels[link, 0], self.link_channels[link, 1],
-            float(self.stride), float(options.taf_threshold), float(options.taf_min_fraction))
+            tafs, starts[short], ends[short], self.link_channels[link, 0],
+            self.link_channels[link, 1], float(self.stride), float(options.taf_threshold),
+            float(options.taf_min_fraction))
         passed &= values > options.taf_threshold
-        scores[track[passed], person[passed], link[passed]] = values[passed]
-        return scores
+        return track[passed], person[passed], link[passed], values[passed]
 
     def _vote(self, keypoints, tafs):
         """Each keypoint of each person votes for the tracklet its best TAF link comes from.
         Returns (N, M) vote counts and summed winning scores."""
         num_tracks, num_people = len(self.track_ids), len(keypoints)
-        link_scores = self._link_scores(keypoints, tafs, self._recent())
-        best_into_keypoint = np.full((num_tracks, num_people, self.num_keypoints), -1.0, np.float32)
-        for link, target in enumerate(self.link_to):
-            np.maximum(best_into_keypoint[:, :, target], link_scores[:, :, link],
-                       out=best_into_keypoint[:, :, target])
-        winner = best_into_keypoint.argmax(axis=0)  # (N, K)
-        winning_score = best_into_keypoint.max(axis=0)
-        person, keypoint = np.nonzero(winning_score > 0)
         votes = np.zeros((num_people, num_tracks), dtype=np.int64)
         score_sum = np.zeros((num_people, num_tracks), dtype=np.float64)
-        np.add.at(votes, (person, winner[person, keypoint]), 1)
-        np.add.at(score_sum, (person, winner[person, keypoint]), winning_score[person, keypoint])
+        track, person, link, values = self._links(keypoints, tafs, self._recent())
+        if len(track) == 0:
+            return votes, score_sum
+        # The best link into each (person, keypoint): the first of its run, strongest first.
+        into = person * self.num_keypoints + self.link_to[link]
+        order = np.lexsort((-values, into))
+        best = order[np.r_[True, into[order][1:] != into[order][:-1]]]
+        np.add.at(votes, (person[best], track[best]), 1)
+        np.add.at(score_sum, (person[best], track[best]), values[best])
         return votes, score_sum
 
     def _reidentify(self, keypoints, person_track, claimed, time):
@@ -346,6 +359,8 @@ class PoseTracker:
 
     def _keep_and_add(self, kept, new_ids, new_poses, time, new_looks):
         count = len(new_ids)
+        if count == 0 and kept.all():
+            return
         self.track_ids = np.concatenate([self.track_ids[kept], new_ids])
         self.track_poses = np.concatenate([self.track_poses[kept], new_poses])
         self.track_age = np.concatenate(
@@ -355,6 +370,7 @@ class PoseTracker:
         self.track_missing = np.concatenate([self.track_missing[kept], np.zeros(count, np.int64)])
         self.track_last_seen = np.concatenate([self.track_last_seen[kept], np.full(count, time)])
         self.track_height = np.concatenate([self.track_height[kept], _heights(new_poses)])
+        self.track_size = np.concatenate([self.track_size[kept], _sizes(new_poses)])
         self.track_after_cut = np.concatenate([self.track_after_cut[kept], np.zeros(count, bool)])
         if self.track_looks is not None:
             looks = new_looks if new_looks is not None else \
@@ -390,6 +406,7 @@ class PoseTracker:
         self.track_missing[tracks] = 0
         self.track_last_seen[tracks] = time
         self.track_height[tracks] = _heights(new_poses)
+        self.track_size[tracks] = _sizes(new_poses)
         self.track_after_cut[tracks] = False
         if appearance is not None and len(tracks):
             new_looks = appearance[matched]

@@ -25,8 +25,9 @@ TOLERANCE = 1.5 / 8
 class DecodeAndTrack:
     """The Decoder and the PoseTracker on one frame's exact fields, as the pipeline joins them."""
 
-    def __init__(self, links, options=TrackerOptions(), skeleton=oracle.SKELETON):
-        self.decoder = Decoder(skeleton, oracle.STRIDE)
+    def __init__(self, links, options=TrackerOptions(), skeleton=oracle.SKELETON,
+                 decoder_options=DecoderOptions()):
+        self.decoder = Decoder(skeleton, oracle.STRIDE, decoder_options)
         self.tracker = PoseTracker(skeleton, links, oracle.STRIDE, options)
 
     def step(self, heatmaps, pafs, tafs, time=None):
@@ -225,7 +226,9 @@ def test_transitivity_resolves_an_ambiguous_paf():
     ambiguous[channels] = np.where(pafs[channels] != 0, 0.9 * pafs[channels], false_limb)
 
     def wrist_of_a(options):
-        tracker = DecodeAndTrack(links, options)
+        # The false forearm is longer than a third of the picture's height, which the decoder
+        # would not even score: let it, to see what transitivity does.
+        tracker = DecodeAndTrack(links, options, decoder_options=DecoderOptions(max_limb_length=1.0))
         for frame in fields[:-1]:
             tracker.step(*frame)
         out = tracker.step(heatmaps, ambiguous, tafs)

@@ -141,3 +141,71 @@ def score_segments(fields, starts, ends, channels_x, channels_y, stride, thresho
             fields[channels_x[s]], fields[channels_y[s]],
             starts[s, 0], starts[s, 1], ends[s, 0], ends[s, 1], stride, threshold, min_fraction)
     return scores, passed
+
+
+@njit(cache=True)
+def score_limb_pairs(peaks, offsets, limb_a, limb_b, fields, channels_x, channels_y, max_length,
+                     stride, threshold, min_fraction):
+    """line_integral over every pair (peak i of keypoint a, peak j of keypoint b) of every limb
+    l = (limb_a[l], limb_b[l]) at most `max_length` apart, on field channels (channels_x[l],
+    channels_y[l]); peaks are find_peaks rows, keypoint k's in offsets[k]:offsets[k+1].
+
+    Returns (limb, peak_a, peak_b, score) of the pairs that pass with a positive score.
+    """
+    total = 0
+    for l in range(limb_a.shape[0]):
+        a, b = limb_a[l], limb_b[l]
+        total += (offsets[a + 1] - offsets[a]) * (offsets[b + 1] - offsets[b])
+    limb = np.empty(total, dtype=np.int64)
+    peak_a = np.empty(total, dtype=np.int64)
+    peak_b = np.empty(total, dtype=np.int64)
+    scores = np.empty(total, dtype=np.float32)
+    reach = max_length * max_length
+    n = 0
+    for l in range(limb_a.shape[0]):
+        field_x, field_y = fields[channels_x[l]], fields[channels_y[l]]
+        for i in range(offsets[limb_a[l]], offsets[limb_a[l] + 1]):
+            for j in range(offsets[limb_b[l]], offsets[limb_b[l] + 1]):
+                dx, dy = peaks[j, 0] - peaks[i, 0], peaks[j, 1] - peaks[i, 1]
+                if dx * dx + dy * dy > reach:
+                    continue
+                score, passed = line_integral(field_x, field_y, peaks[i, 0], peaks[i, 1],
+                                              peaks[j, 0], peaks[j, 1], stride, threshold,
+                                              min_fraction)
+                if passed and score > 0:
+                    limb[n], peak_a[n], peak_b[n], scores[n] = l, i, j, score
+                    n += 1
+    return limb[:n].copy(), peak_a[:n].copy(), peak_b[:n].copy(), scores[:n].copy()
+
+
+@njit(cache=True)
+def score_pose_links(fields, previous, current, pair_track, pair_person, link_from, link_to,
+                     reach, stride, threshold, min_fraction):
+    """TAF links between poses: for each pair p (tracklet pair_track[p] of `previous`, person
+    pair_person[p] of `current`, both (M or N, K, 3) [x, y, confidence]) and each link l
+    (keypoint link_from[l] at t-1 -> link_to[l] at t, field channels 2l, 2l+1) whose two
+    keypoints are present and at most reach[p] apart, line_integral over `fields`.
+
+    Returns (pair, link, score) of the links that pass with a score above `threshold`.
+    """
+    count = pair_track.shape[0] * link_from.shape[0]
+    pair = np.empty(count, dtype=np.int64)
+    link = np.empty(count, dtype=np.int64)
+    scores = np.empty(count, dtype=np.float32)
+    n = 0
+    for p in range(pair_track.shape[0]):
+        t, q = pair_track[p], pair_person[p]
+        limit = reach[p] * reach[p]
+        for l in range(link_from.shape[0]):
+            a, b = link_from[l], link_to[l]
+            if previous[t, a, 2] <= 0 or current[q, b, 2] <= 0:
+                continue
+            x0, y0, x1, y1 = previous[t, a, 0], previous[t, a, 1], current[q, b, 0], current[q, b, 1]
+            if (x1 - x0) * (x1 - x0) + (y1 - y0) * (y1 - y0) > limit:
+                continue
+            score, passed = line_integral(fields[2 * l], fields[2 * l + 1], x0, y0, x1, y1,
+                                          stride, threshold, min_fraction)
+            if passed and score > threshold:
+                pair[n], link[n], scores[n] = p, l, score
+                n += 1
+    return pair[:n].copy(), link[:n].copy(), scores[:n].copy()

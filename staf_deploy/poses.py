@@ -11,7 +11,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from staf_deploy.kernels import find_peaks, score_segments
+from staf_deploy.kernels import find_peaks, score_limb_pairs
 
 
 class LimbCandidates(NamedTuple):
@@ -32,44 +32,17 @@ def peaks_by_keypoint(heatmaps, num_keypoints, keypoint_threshold):
     return peaks, offsets
 
 
-@njit(cache=True)
-def segments_for_limbs(peaks, offsets, limb_a, limb_b, max_length):
-    """Every (peak of a, peak of b) pair of every limb (a, b) at most `max_length` apart:
-    (limb, peak_a, peak_b) int64 arrays."""
-    total = 0
-    for l in range(limb_a.shape[0]):
-        a, b = limb_a[l], limb_b[l]
-        total += (offsets[a + 1] - offsets[a]) * (offsets[b + 1] - offsets[b])
-    limb = np.empty(total, dtype=np.int64)
-    peak_a = np.empty(total, dtype=np.int64)
-    peak_b = np.empty(total, dtype=np.int64)
-    reach = max_length * max_length
-    n = 0
-    for l in range(limb_a.shape[0]):
-        for i in range(offsets[limb_a[l]], offsets[limb_a[l] + 1]):
-            for j in range(offsets[limb_b[l]], offsets[limb_b[l] + 1]):
-                dx, dy = peaks[j, 0] - peaks[i, 0], peaks[j, 1] - peaks[i, 1]
-                if dx * dx + dy * dy <= reach:
-                    limb[n], peak_a[n], peak_b[n] = l, i, j
-                    n += 1
-    return limb[:n], peak_a[:n], peak_b[:n]
-
-
 def limb_candidates(peaks, offsets, pafs, limbs, paf_channels, *, stride, paf_threshold,
                     paf_min_fraction, max_length=np.inf):
     """All peak pairs of every limb no longer than `max_length`, scored by the PAF line
     integral; kept when at least `paf_min_fraction` of the samples exceed `paf_threshold` and
     the score is positive."""
     limbs = np.asarray(limbs, dtype=np.int64).reshape(-1, 2)
-    limb, peak_a, peak_b = segments_for_limbs(peaks, offsets, limbs[:, 0], limbs[:, 1],
-                                              float(max_length))
     channels = np.asarray(paf_channels, dtype=np.int64).reshape(-1, 2)
-    scores, passed = score_segments(
-        np.ascontiguousarray(pafs, dtype=np.float32), peaks[peak_a, :2], peaks[peak_b, :2],
-        channels[limb, 0], channels[limb, 1], float(stride), float(paf_threshold),
-        float(paf_min_fraction))
-    keep = passed & (scores > 0)
-    return LimbCandidates(limb[keep], peak_a[keep], peak_b[keep], scores[keep])
+    return LimbCandidates(*score_limb_pairs(
+        peaks, offsets, limbs[:, 0], limbs[:, 1], np.ascontiguousarray(pafs, dtype=np.float32),
+        np.ascontiguousarray(channels[:, 0]), np.ascontiguousarray(channels[:, 1]),
+        float(max_length), float(stride), float(paf_threshold), float(paf_min_fraction)))
 
 
 @njit(cache=True)

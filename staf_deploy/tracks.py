@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from staf_deploy.appearance import similarity
-from staf_deploy.kernels import score_segments
+from staf_deploy.kernels import score_pose_links, score_segments
 
 
 @dataclass(frozen=True)
@@ -82,17 +82,11 @@ def _boxes(poses):
 
 
 
-def _heights(poses):
-    """(N,) height of each pose's keypoint box, at least one cell."""
-    boxes = _boxes(poses)
-    return np.maximum(np.nan_to_num(boxes[:, 3] - boxes[:, 1], neginf=0.0, posinf=0.0), 1.0)
-
-
-def _sizes(poses):
-    """(N,) larger side of each pose's keypoint box."""
-    boxes = _boxes(poses)
-    sides = np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1])
-    return np.nan_to_num(sides, neginf=0.0, posinf=0.0)
+def _extents(poses):
+    """(N,) height and (N,) larger side of each pose's keypoint box (the height at least 1)."""
+    boxes = np.nan_to_num(_boxes(poses), neginf=0.0, posinf=0.0)
+    height = boxes[:, 3] - boxes[:, 1]
+    return np.maximum(height, 1.0), np.maximum(height, boxes[:, 2] - boxes[:, 0])
 
 
 def _centres(poses):
@@ -233,21 +227,12 @@ class PoseTracker:
             & (now[None, :, 0] <= before[:, None, 2] + margin)
             & (before[:, None, 1] - margin <= now[None, :, 3])
             & (now[None, :, 1] <= before[:, None, 3] + margin))
-        both_present = (previous[near_track][:, self.link_from, 2] > 0) & (
-            keypoints[near_person][:, self.link_to, 2] > 0)
-        pair, link = np.nonzero(both_present)
-        track, person = near_track[pair], near_person[pair]
-        starts = previous[track, self.link_from[link], :2]
-        ends = keypoints[person, self.link_to[link], :2]
-        short = np.linalg.norm(ends - starts, axis=1) <= \
-            options.max_link_length * self.track_size[track] + options.link_slack
-        track, person, link = track[short], person[short], link[short]
-        values, passed = score_segments(
-            tafs, starts[short], ends[short], self.link_channels[link, 0],
-            self.link_channels[link, 1], float(self.stride), float(options.taf_threshold),
-            float(options.taf_min_fraction))
-        passed &= values > options.taf_threshold
-        return track[passed], person[passed], link[passed], values[passed]
+        reach = options.max_link_length * self.track_size[near_track] + options.link_slack
+        pair, link, values = score_pose_links(
+            tafs, previous, np.ascontiguousarray(keypoints, dtype=np.float32), near_track,
+            near_person, self.link_from, self.link_to, reach, float(self.stride),
+            float(options.taf_threshold), float(options.taf_min_fraction))
+        return near_track[pair], near_person[pair], link, values
 
     def _vote(self, keypoints, tafs):
         """Each keypoint of each person votes for the tracklet its best TAF link comes from.
@@ -369,8 +354,9 @@ class PoseTracker:
             [self.track_velocity[kept], np.zeros((count, 2), np.float32)])
         self.track_missing = np.concatenate([self.track_missing[kept], np.zeros(count, np.int64)])
         self.track_last_seen = np.concatenate([self.track_last_seen[kept], np.full(count, time)])
-        self.track_height = np.concatenate([self.track_height[kept], _heights(new_poses)])
-        self.track_size = np.concatenate([self.track_size[kept], _sizes(new_poses)])
+        heights, sizes = _extents(new_poses)
+        self.track_height = np.concatenate([self.track_height[kept], heights])
+        self.track_size = np.concatenate([self.track_size[kept], sizes])
         self.track_after_cut = np.concatenate([self.track_after_cut[kept], np.zeros(count, bool)])
         if self.track_looks is not None:
             looks = new_looks if new_looks is not None else \
@@ -405,8 +391,7 @@ class PoseTracker:
         self.track_velocity[tracks] = velocity
         self.track_missing[tracks] = 0
         self.track_last_seen[tracks] = time
-        self.track_height[tracks] = _heights(new_poses)
-        self.track_size[tracks] = _sizes(new_poses)
+        self.track_height[tracks], self.track_size[tracks] = _extents(new_poses)
         self.track_after_cut[tracks] = False
         if appearance is not None and len(tracks):
             new_looks = appearance[matched]

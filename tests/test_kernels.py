@@ -136,3 +136,63 @@ def test_line_integral_of_an_aligned_field_and_the_long_segment_penalty():
     score, passed = line_integral(field_x, field_y, 4.0, 5.0, 1.0, 1.0, 8.0, 0.05, 0.0)
     assert score == pytest.approx(-1.0) and passed
     assert line_integral(field_x, field_y, 4.0, 5.0, 1.0, 1.0, 8.0, 0.05, 0.8) == (-np.inf, False)
+
+
+def test_score_limb_pairs_matches_scoring_every_pair():
+    from staf_deploy.kernels import score_limb_pairs
+
+    rng = np.random.default_rng(7)
+    fields = rng.normal(0.3, 0.5, (4, 20, 30)).astype(np.float32)
+    peaks = np.concatenate([np.c_[rng.uniform(0, 29, (n, 1)), rng.uniform(0, 19, (n, 1)),
+                                  np.ones((n, 1)), np.full((n, 1), k)]
+                            for k, n in enumerate((5, 0, 7))]).astype(np.float32)
+    offsets = np.array([0, 5, 5, 12])
+    limb_a, limb_b = np.array([0, 2, 0]), np.array([2, 0, 1])
+    channels_x, channels_y = np.array([0, 2, 0]), np.array([1, 3, 1])
+    limb, peak_a, peak_b, scores = score_limb_pairs(
+        peaks, offsets, limb_a, limb_b, fields, channels_x, channels_y, 12.0, 8.0, 0.05, 0.5)
+    expected = []
+    for l in range(3):
+        for i in range(offsets[limb_a[l]], offsets[limb_a[l] + 1]):
+            for j in range(offsets[limb_b[l]], offsets[limb_b[l] + 1]):
+                if np.hypot(*(peaks[j, :2] - peaks[i, :2])) > 12.0:
+                    continue
+                score, passed = line_integral(fields[channels_x[l]], fields[channels_y[l]],
+                                              *peaks[i, :2], *peaks[j, :2], 8.0, 0.05, 0.5)
+                if passed and score > 0:
+                    expected.append((l, i, j, score))
+    assert len(expected) > 3  # the test exercises kept pairs
+    assert list(zip(limb, peak_a, peak_b)) == [e[:3] for e in expected]
+    np.testing.assert_allclose(scores, [e[3] for e in expected], rtol=1e-6)
+    pruned = score_limb_pairs(peaks, offsets, limb_a, limb_b, fields, channels_x, channels_y,
+                              3.0, 8.0, 0.05, 0.5)[0]
+    assert len(pruned) < len(limb)
+
+
+def test_score_pose_links_matches_scoring_every_link():
+    from staf_deploy.kernels import score_pose_links
+
+    rng = np.random.default_rng(3)
+    fields = rng.normal(0.5, 0.5, (6, 20, 30)).astype(np.float32)
+    previous = np.c_[rng.uniform(0, 29, (2, 4, 1)), rng.uniform(0, 19, (2, 4, 1)),
+                     rng.integers(0, 2, (2, 4, 1))].astype(np.float32)
+    current = np.c_[rng.uniform(0, 29, (3, 4, 1)), rng.uniform(0, 19, (3, 4, 1)),
+                    rng.integers(0, 2, (3, 4, 1))].astype(np.float32)
+    tracks, people = np.array([0, 0, 1, 1, 1]), np.array([0, 2, 0, 1, 2])
+    link_from, link_to = np.array([0, 1, 3]), np.array([1, 1, 2])
+    reach = np.array([30.0, 8.0, 30.0, 30.0, 5.0])
+    pair, link, scores = score_pose_links(fields, previous, current, tracks, people, link_from,
+                                          link_to, reach, 8.0, 0.05, 0.3)
+    expected = []
+    for p, (t, q) in enumerate(zip(tracks, people)):
+        for l, (a, b) in enumerate(zip(link_from, link_to)):
+            start, end = previous[t, a], current[q, b]
+            if start[2] <= 0 or end[2] <= 0 or np.hypot(*(end[:2] - start[:2])) > reach[p]:
+                continue
+            score, passed = line_integral(fields[2 * l], fields[2 * l + 1], *start[:2],
+                                          *end[:2], 8.0, 0.05, 0.3)
+            if passed and score > 0.05:
+                expected.append((p, l, score))
+    assert len(expected) > 2
+    assert list(zip(pair, link)) == [e[:2] for e in expected]
+    np.testing.assert_allclose(scores, [e[2] for e in expected], rtol=1e-6)

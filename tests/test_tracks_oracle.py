@@ -257,3 +257,51 @@ def test_distance_fallback_is_not_blocked_by_a_tracklet_sharing_no_keypoints():
     claimed = np.zeros(2, bool)
     tracker._reidentify(upper + [[0.5, 0, 0]], person_track, claimed, 0.04)
     assert person_track.tolist() == [1] and claimed.tolist() == [False, True]
+
+
+def hidden_for(frames, start=10, num_frames=50):
+    """A walker, and a second one hidden from frame `start` for `frames` frames; the hidden one
+    walks on unseen and comes back where it was heading."""
+    walkers = [oracle.Walker(x=10, feet_y=42, height=16, vx=0.6),
+               oracle.Walker(x=40, feet_y=30, height=13, vx=0.3, gait=0.2)]
+    poses = oracle.sequence_poses(walkers, num_frames)
+    poses[start:start + frames, 1, :, 2] = 0
+    links = taf_links(oracle.SKELETON, "B")
+    return poses, links, list(oracle.sequence_fields(poses, links))
+
+
+def test_a_person_hidden_for_30_frames_keeps_their_id_and_is_not_invented_meanwhile():
+    poses, links, fields = hidden_for(30)
+    tracker = DecodeAndTrack(links)
+    outputs = [tracker.step(*frame) for frame in fields]  # at the assumed 25 fps: 1.2 s hidden
+    report = evaluate(poses, outputs)
+    assert_perfect(report, 2)
+    ids_per_frame = [sorted(out.ids.tolist()) for out in outputs]
+    # Reported with the gap, nothing invented in it.
+    assert all(ids == [report.first_ids[0]] for ids in ids_per_frame[10:40])
+    assert ids_per_frame[40:] == [[0, 1]] * 10
+    # Without re-acquisition (OpenPose's rule) the person comes back under a new id.
+    tracker = DecodeAndTrack(links, TrackerOptions(reacquire_seconds=0.0))
+    assert evaluate(poses, [tracker.step(*frame) for frame in fields]).id_switches != []
+
+
+def test_reacquisition_is_counted_in_seconds_not_frames():
+    poses, links, fields = hidden_for(30)
+    for fps, same_id in ((25.0, True), (10.0, False)):  # 1.2 s, then 3 s hidden
+        tracker = DecodeAndTrack(links)
+        outputs = [tracker.step(*frame, time=t / fps) for t, frame in enumerate(fields)]
+        assert (evaluate(poses, outputs).id_switches == []) == same_id
+
+
+def test_an_id_is_never_held_by_two_people_after_a_shot_change():
+    # At a shot change the tracklets are kept for re-identification by looks only: with no
+    # looks given, everyone after the change gets a new id, and no id is shared.
+    poses, links, fields = scenario_fields("parallel_walkers", "B")
+    tracker = DecodeAndTrack(links)
+    before = [tracker.step(*frame) for frame in fields[:5]]
+    tracker.tracker.shot_change()
+    heatmaps, pafs, _ = fields[5]
+    after = tracker.step(heatmaps, pafs, None)
+    assert sorted(after.ids.tolist()) == [3, 4, 5]
+    assert len(tracker.tracker.track_ids) == 6  # the old ones are still there, to be re-identified
+    assert set(before[-1].ids.tolist()) == {0, 1, 2}

@@ -1,0 +1,92 @@
+"""The Tracker pipeline (network step -> decoder -> tracker -> results) on a tiny step graph that
+plays back exact fields: coordinates through the padding, shot-change wiring, identities."""
+
+import os
+
+import cv2
+import numpy as np
+import pytest
+
+import oracle_sequences as oracle
+import synthetic_footage as synthetic
+from conftest import SHARED_DATA
+from staf_deploy.pipeline import Tracker
+from tiny_step import make_step_graph
+
+CAM01, CAM02 = SHARED_DATA / "cam01.mp4", SHARED_DATA / "cam02.mp4"
+needs_data = pytest.mark.skipif(not os.path.exists(CAM01), reason="shared sample videos not present")
+FRAME_HW = (360, 650)  # padded to 368 x 656 at height 360: the oracle's 46 x 82 grid
+
+
+def walker_poses(num_frames):
+    return oracle.sequence_poses([oracle.Walker(x=20, feet_y=40, height=20, vx=1.0)], num_frames)
+
+
+@pytest.fixture(scope="module")
+def one_walker(tmp_path_factory):
+    poses = walker_poses(24)
+    return poses, make_step_graph(tmp_path_factory.mktemp("graph") / "walker.onnx", poses)
+
+
+def frames_from(path, count):
+    return [cv2.resize(frame, FRAME_HW[::-1], interpolation=cv2.INTER_AREA)
+            for frame in synthetic.read_frames(path, count)]
+
+
+def test_keypoints_come_back_in_source_pixels_through_the_padding(one_walker):
+    poses, graph = one_walker
+    tracker = Tracker(graph, provider="cpu", height=FRAME_HW[0])
+    frames = [np.full((*FRAME_HW, 3), 90, np.uint8)] * 5
+    results = list(tracker.track(frames, fps=25.0))
+    assert [r.index for r in results] == list(range(5))
+    assert results[2].time == pytest.approx(0.08)
+    for result, truth in zip(results, poses):
+        assert [p.id for p in result.people] == [0]
+        found = result.people[0].keypoints
+        # Grid cell (i, j) is the centre of its 8 x 8 block: x_source = 8 x + 3.5.
+        np.testing.assert_allclose(found[:, :2], truth[0, :, :2] * oracle.STRIDE + 3.5, atol=1.5)
+
+
+def test_a_doubled_height_halves_the_coordinates_back(one_walker):
+    poses, graph = one_walker
+    small = np.full((FRAME_HW[0] // 2, FRAME_HW[1] // 2, 3), 90, np.uint8)
+    tracker = Tracker(graph, provider="cpu", height=FRAME_HW[0])  # the frame is scaled up 2x
+    result = tracker.track_frame(small)
+    expected = ((poses[0, 0, :, :2] + 0.5) * oracle.STRIDE / 2.0) - 0.5
+    np.testing.assert_allclose(result.people[0].keypoints[:, :2], expected, atol=1.0)
+
+
+@needs_data
+def test_exposure_steps_and_a_flare_change_nothing(one_walker):
+    poses, graph = one_walker
+    frames = synthetic.gain_step(frames_from(CAM01, 20), 1.25, at=5)
+    frames = frames[:12] + synthetic.moving_flare(frames[12:], radius=120)
+    tracker = Tracker(graph, provider="cpu", height=FRAME_HW[0])
+    results = list(tracker.track(frames, fps=25.0))
+    assert tracker.shot_changes == 0
+    assert {p.id for r in results for p in r.people} == {0}
+    # The playback went on: no reset of the recurrent state.
+    np.testing.assert_allclose(results[-1].people[0].keypoints[:, :2],
+                               poses[19, 0, :, :2] * oracle.STRIDE + 3.5, atol=1.5)
+
+
+@needs_data
+@pytest.mark.parametrize("keep", [True, False])
+def test_a_cut_resets_the_state_and_keeps_or_drops_the_tracklets(one_walker, keep):
+    from staf_deploy.tracks import TrackerOptions
+
+    poses, graph = one_walker
+    frames = frames_from(CAM01, 8) + frames_from(CAM02, 8)
+    tracker = Tracker(graph, provider="cpu", height=FRAME_HW[0],
+                      options=TrackerOptions(keep_tracks_at_shot_change=keep))
+    results = list(tracker.track(frames, fps=25.0))
+    assert tracker.shot_changes == 1
+    # After the cut the playback restarts from its first frame: the state was zeroed.
+    np.testing.assert_allclose(results[8].people[0].keypoints[:, :2],
+                               poses[0, 0, :, :2] * oracle.STRIDE + 3.5, atol=1.5)
+    ids = [[p.id for p in r.people] for r in results]
+    assert ids[:8] == [[0]] * 8
+    # Kept, the tracklet can be re-identified by looks only; the person's pixels (the clip's,
+    # not the walker's) changed with the cut, so it is a new id either way, and never two.
+    assert all(len(frame_ids) == 1 for frame_ids in ids[8:])
+    assert len(tracker.poses.track_ids) == (2 if keep else 1)

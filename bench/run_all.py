@@ -249,6 +249,7 @@ def markdown(figures):
     parts += decoder_section(figures["decoder_scaling"], settings)
     parts += framerate_section(figures["framerate"])
     parts += memory_section(figures["memory"])
+    parts += identities_section(REPO / "docs")
     return "\n".join(parts) + "\n"
 
 
@@ -389,6 +390,80 @@ def memory_section(figures):
         f"frames (the JSON output itself, {figures['output_mb']:.1f} MB, streams to disk). "
         f"Shot changes detected: {figures['shot_changes']}.",
     ]
+
+
+def identities_section(docs):
+    """Shot changes and re-acquisition, from the figures their own scripts saved in docs/
+    (bench/shot_detection.py, bench/shot_reset.py, bench/reacquisition.py: they take too long
+    to rerun here)."""
+    parts = []
+    path = docs / "reacquisition.json"
+    if path.is_file():
+        rows = json.loads(path.read_text())
+        parts += [
+            "", "## Identities per clip, with and without re-acquisition", "",
+            "`python bench/reacquisition.py --models models/staf-II-B-coco18.onnx "
+            "models/staf-I-B-coco18.onnx --json docs/reacquisition.json`: the network runs once "
+            "per clip and model at the default height; the decoder and tracker are replayed on "
+            "its fields (stored as float16) with each variant. *re-acquisition* is the default "
+            "tracker (a lost tracklet is kept 2 s and matched again by predicted position or by "
+            "looks); *no re-acquisition* is the tracker as it was before it (kept 10 frames, "
+            "matched again by position only). Tracks and median track length (frames an id is "
+            "reported in) are over every frame listed. **Id switches and MOTA use "
+            "pseudo-ground-truth** (Model I-B tracked by the default tracker at full rate and "
+            "height 576 for vtest.avi, 736 for the others; bench/framerate.py's), over frames "
+            "0-299 of vtest.avi and all 100 frames of cam01.mp4 and cam02.mp4; id switches are "
+            "summed over the 15 PoseTrack joints.",
+            "",
+            table(["clip", "model", "tracker", "frames", "people per frame", "tracks",
+                   "median track length", "id switches", "MOTA", "shot changes"],
+                  [[r["clip"], r["model"], r["variant"], r["frames"],
+                    f"{r['people_per_frame']:.2f}", r["tracks"], f"{r['median_track_length']:g}",
+                    r.get("id_switches", "-"), f"{r['mota']:.1f}" if "mota" in r else "-",
+                    r["shot_changes"]] for r in rows]),
+        ]
+    path = docs / "shot_detection.json"
+    if path.is_file():
+        figures = json.loads(path.read_text())
+        rows = figures["rows"]
+        scored = [r for r in rows if "not scored" not in r["case"]]
+
+        def number(value, digits=3):
+            return f"{value:.{digits}f}" if value is not None else "-"
+        parts += [
+            "", "## Shot changes", "",
+            "`python bench/shot_detection.py --json docs/shot_detection.json`: "
+            f"`ShotChangeDetector` (min_change {figures['min_change']}, adaptive_ratio "
+            f"{figures['adaptive_ratio']}, window {figures['window']}) on the shared clips, on "
+            "synthetic non-cuts made from them (gain steps and 5-frame ramps of -25 % to +25 %, "
+            "a flare of radius 200 px moving or appearing at once, shake of up to 3 % of the "
+            "width and 3 degrees a frame, a still covering 60 % of the width sliding in, fast "
+            "pans over stills) and on synthetic cuts (clips one after another, a jump along a "
+            f"pan). {sum(r['ok'] for r in scored)} of {len(scored)} scored cases right. "
+            "*change* is the detector's light-invariant content change between two frames.",
+            "",
+            table(["case", "right", "largest change inside a shot", "smallest change at a cut",
+                   "its ratio to the recent mean"],
+                  [[r["case"], "yes" if r["ok"] else "no", number(r["max_change_inside"]),
+                    number(r["min_change_at_cut"]), number(r["min_ratio_at_cut"], 1)]
+                   for r in rows]),
+        ]
+    path = docs / "shot_reset.json"
+    if path.is_file():
+        rows = json.loads(path.read_text())
+        parts += [
+            "", "### Keeping the tracklets at a shot change, or dropping them", "",
+            "`python bench/shot_reset.py --json docs/shot_reset.json` (default model): a reset "
+            "forced in the middle of cam02.mp4 (a false cut: the ideal is no new id after it) "
+            "and vtest.avi followed by cam02.mp4 (a true cut, nobody in common: the ideal is "
+            "no id on both sides).",
+            "",
+            table(["case", "tracklets at the cut", "ids before", "ids after", "new ids after",
+                   "ids on both sides"],
+                  [[r["case"], r["tracklets at the cut"], r["ids_before"], r["ids_after"],
+                    r["new_ids_after"], r["ids_on_both_sides"]] for r in rows]),
+        ]
+    return parts
 
 
 if __name__ == "__main__":

@@ -41,7 +41,7 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
               help="Seconds a lost track is kept to be matched again by position or looks "
               "(default 2; 0: drop at once).")
 @click.option("--no-shot-detection", is_flag=True,
-              help="Never reset the recurrent state and tracks at a detected shot change.")
+              help="Never reset the recurrent state at a detected shot change.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def main(video, output, model, provider, height, multi_scale, output_format, render, start,
          max_frames, reacquire_seconds, no_shot_detection, quiet):

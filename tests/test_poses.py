@@ -78,3 +78,15 @@ def test_persons_with_a_keypoint_in_common_do_not_merge():
     keypoints, _ = assemble_poses(PEAKS, found, CHAIN, 4, min_parts=2, min_person_score=0.4)
     assert len(keypoints) == 2
     np.testing.assert_array_equal((keypoints[:, :, 2] > 0).sum(axis=1), [3, 2])
+
+
+def test_limbs_longer_than_a_plausible_limb_are_not_scored():
+    from staf_deploy.poses import DecoderOptions
+
+    # A person taller than the grid (46 cells): its thighs and shins are longer than 0.35 of it.
+    poses = sequence_poses([Walker(x=40, feet_y=90, height=100)], 1)[0]
+    poses[:, :, 2] = (poses[:, :, 1] >= 1) & (poses[:, :, 1] <= GRID_HW[0] - 2)
+    heatmaps, pafs, _ = oracle_fields(poses, np.zeros_like(poses), taf_links(SKELETON, "B"))
+    everything = Decoder(SKELETON, 8, DecoderOptions(max_limb_length=10.0))(heatmaps, pafs)
+    pruned = DECODER(heatmaps, pafs)
+    assert (everything.keypoints[:, :, 2] > 0).sum() > (pruned.keypoints[:, :, 2] > 0).sum()

@@ -1,0 +1,63 @@
+"""What a shot change costs the ids: keeping the tracklets for re-identification by looks
+against dropping them, on a false cut (a reset forced in the middle of one shot) and a true
+one (two clips with nobody in common, one after the other).
+
+On the false cut the ideal is no new id after it; on the true cut it is no id on both sides.
+
+    python bench/shot_reset.py [--model M.onnx] [--json F]
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests"))
+sys.path.insert(0, str(REPO))
+import synthetic_footage as synthetic  # noqa: E402
+from staf_deploy.pipeline import Tracker  # noqa: E402
+from staf_deploy.tracks import TrackerOptions  # noqa: E402
+
+DATA = REPO.parent / "shared" / "data"
+
+
+def run(model, frames, cut, keep):
+    tracker = Tracker(model, provider="cpu", detect_shots=False,
+                      options=TrackerOptions(keep_tracks_at_shot_change=keep))
+    tracker.reset()
+    before, after = set(), set()
+    for index, frame in enumerate(frames):
+        if index == cut:
+            tracker.shot_change()
+        result = tracker.track_frame(frame, index, index / 25.0)
+        (before if index < cut else after).update(p.id for p in result.people)
+    return {"ids_before": len(before), "ids_after": len(after),
+            "new_ids_after": len(after - before), "ids_on_both_sides": len(after & before)}
+
+
+def main():
+    from staf_models import DEFAULT_MODEL
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", type=Path, default=DEFAULT_MODEL)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args()
+    cam02 = synthetic.read_frames(DATA / "cam02.mp4", 40)
+    vtest = synthetic.read_frames(DATA / "vtest.avi", 40, start=200)
+    cases = {"false cut (cam02, reset at frame 20)": (cam02, 20),
+             "true cut (vtest 200-239 -> cam02 0-39)": synthetic.concatenation(vtest, cam02[:40])}
+    rows = []
+    for name, (frames, cut) in cases.items():
+        cut = cut[0] if isinstance(cut, list) else cut
+        for keep in (True, False):
+            row = {"case": name, "tracklets at the cut": "kept" if keep else "dropped",
+                   **run(args.model, frames, cut, keep)}
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=2))
+
+
+if __name__ == "__main__":
+    main()

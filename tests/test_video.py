@@ -209,8 +209,8 @@ def test_shot_detector_reset_and_parameters(clips):
 def test_shot_detector_is_cheap(clips):
     frames = clips["cam01"]  # 1088x1920, the largest sample
     detector = ShotChangeDetector()
-    began = time.perf_counter()
+    # CPU time, so that other work on the machine does not count; small beside a network step.
+    began = time.process_time()
     for frame in frames:
         detector.update(frame)
-    # Small beside a network step (tens of ms), even on a loaded machine.
-    assert (time.perf_counter() - began) / len(frames) < 0.010
+    assert (time.process_time() - began) / len(frames) < 0.010

@@ -81,7 +81,7 @@ def worker(model, video_path, frames, every, engine, out):
                 if done == 1:
                     fields = tracker.network(frame)
                     stages.append(("first network step", rss_mb()))
-                    tracker.poses.step(fields.heatmaps, fields.pafs, fields.tafs)
+                    tracker.decoder(fields.heatmaps, fields.pafs)
                     stages.append(("first decode (Numba kernels loaded)", rss_mb()))
                     tracker.reset()
                 writer.write(tracker.track_frame(frame, index, time))

@@ -81,17 +81,18 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
               help="First frame to track.")
 @click.option("--max-frames", type=click.IntRange(1), default=None,
               help="Track at most this many frames.")
-@click.option("--occlusion-memory", type=click.IntRange(0), default=None,
-              help="Frames a lost track is kept to be matched again (0: drop at once).")
+@click.option("--reacquire-seconds", type=click.FloatRange(0), default=None,
+              help="Seconds a lost track is kept to be matched again by position or looks "
+              "(default 2; 0: drop at once).")
 @click.option("--no-shot-detection", is_flag=True,
-              help="Never reset the recurrent state and tracks at a detected shot change.")
+              help="Never reset the recurrent state at a detected shot change.")
 @click.option("--duration", type=click.FloatRange(0, min_open=True), default=None,
               help="Live sources: stop after this many seconds.")
 @click.option("--retry-for", type=click.FloatRange(0), default=10.0, show_default=True,
               help="Live sources: seconds to keep reopening a stream that stalls or drops.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def main(video, output, model, provider, precision, height, multi_scale, output_format, render,
-         start, max_frames, occlusion_memory, no_shot_detection, quiet, duration, retry_for):
+         start, max_frames, reacquire_seconds, no_shot_detection, quiet, duration, retry_for):
     """Track the 2D pose of everyone in VIDEO and write the tracks to OUTPUT.
 
     VIDEO is a file, a camera index (0) or a stream URL (rtsp://, http://, https://, ...).
@@ -125,10 +126,10 @@ def main(video, output, model, provider, precision, height, multi_scale, output_
             if live:
                 summary = run_live(video, output, model, provider, precision, height,
                                    multi_scale, output_format, render, max_frames, duration,
-                                   retry_for, occlusion_memory, no_shot_detection, quiet)
+                                   retry_for, reacquire_seconds, no_shot_detection, quiet)
             else:
                 summary = run(video, output, model, provider, precision, height, multi_scale,
-                              output_format, render, start, max_frames, occlusion_memory,
+                              output_format, render, start, max_frames, reacquire_seconds,
                               no_shot_detection, quiet)
     except OutputClosed:  # e.g. piped into `head`: not an error, nothing more to do
         summary = "stopped: the output was closed by its reader"
@@ -174,7 +175,7 @@ def _stopping_on_signals():
 
 
 def run(video_path, output, model, provider, precision, height, multi_scale, output_format,
-        render, start, max_frames, occlusion_memory, no_shot_detection, quiet):
+        render, start, max_frames, reacquire_seconds, no_shot_detection, quiet):
     from dataclasses import replace
 
     from tqdm import tqdm
@@ -187,8 +188,8 @@ def run(video_path, output, model, provider, precision, height, multi_scale, out
     _check_outputs(output, output_format, render, video_path, model)
     source = open_video(video_path)
     options = TrackerOptions()
-    if occlusion_memory is not None:
-        options = replace(options, max_missing=occlusion_memory)
+    if reacquire_seconds is not None:
+        options = replace(options, reacquire_seconds=reacquire_seconds)
     tracker = Tracker(model, provider=provider, precision=precision, height=height,
                       multi_scale=multi_scale, options=options,
                       detect_shots=not no_shot_detection)
@@ -230,7 +231,8 @@ def run(video_path, output, model, provider, precision, height, multi_scale, out
 
 
 def run_live(source_name, output, model, provider, precision, height, multi_scale, output_format,
-             render, max_frames, duration, retry_for, occlusion_memory, no_shot_detection, quiet):
+             render, max_frames, duration, retry_for, reacquire_seconds, no_shot_detection,
+             quiet):
     """Track a camera or stream: the newest frame each time; the summary says what was dropped."""
     from dataclasses import replace
 
@@ -243,8 +245,8 @@ def run_live(source_name, output, model, provider, precision, height, multi_scal
 
     _check_outputs(output, output_format, render, None, model)
     options = TrackerOptions()
-    if occlusion_memory is not None:
-        options = replace(options, max_missing=occlusion_memory)
+    if reacquire_seconds is not None:
+        options = replace(options, reacquire_seconds=reacquire_seconds)
     tracker = Tracker(model, provider=provider, precision=precision, height=height,
                       multi_scale=multi_scale, options=options,
                       detect_shots=not no_shot_detection)

@@ -3,14 +3,10 @@
 import numpy as np
 
 from oracle_sequences import GRID_HW, SKELETON, Walker, oracle_fields, sequence_poses
-from staf_deploy.poses import LimbCandidates, assemble_poses, decode_poses
+from staf_deploy.poses import Decoder, LimbCandidates, assemble_poses
 from staf_deploy.skeletons import taf_links
-from staf_deploy.tracks import TrackerOptions
 
-OPTIONS = TrackerOptions()
-DECODER = dict(keypoint_threshold=OPTIONS.keypoint_threshold, stride=OPTIONS.stride,
-               paf_threshold=OPTIONS.paf_threshold, paf_min_fraction=OPTIONS.paf_min_fraction,
-               min_parts=OPTIONS.min_parts, min_person_score=OPTIONS.min_person_score)
+DECODER = Decoder(SKELETON, 8)
 
 
 def test_decodes_every_person_of_exact_fields():
@@ -19,7 +15,7 @@ def test_decodes_every_person_of_exact_fields():
     poses = sequence_poses(walkers, 4)[3]
     assert (poses[:, :, 2] > 0).all()
     heatmaps, pafs, _ = oracle_fields(poses, np.zeros_like(poses), taf_links(SKELETON, "B"))
-    keypoints, scores = decode_poses(heatmaps, pafs, SKELETON, **DECODER)
+    keypoints, scores = DECODER(heatmaps, pafs)
     assert keypoints.shape == (4, 18, 3) and scores.shape == (4,)
     # Confidence is the peak cell's value: at most half a cell off per axis, so >= exp(-0.25).
     assert (keypoints[:, :, 2] >= np.exp(-0.25) - 1e-6).all()
@@ -34,8 +30,8 @@ def test_decodes_every_person_of_exact_fields():
 
 def test_empty_fields_give_no_people():
     num_keypoints = len(SKELETON["keypoints"])
-    keypoints, scores = decode_poses(np.zeros((num_keypoints + 1, *GRID_HW), np.float32),
-                                     np.zeros((38, *GRID_HW), np.float32), SKELETON, **DECODER)
+    keypoints, scores = DECODER(np.zeros((num_keypoints + 1, *GRID_HW), np.float32),
+                                np.zeros((38, *GRID_HW), np.float32))
     assert keypoints.shape == (0, num_keypoints, 3) and scores.shape == (0,)
 
 
@@ -82,3 +78,15 @@ def test_persons_with_a_keypoint_in_common_do_not_merge():
     keypoints, _ = assemble_poses(PEAKS, found, CHAIN, 4, min_parts=2, min_person_score=0.4)
     assert len(keypoints) == 2
     np.testing.assert_array_equal((keypoints[:, :, 2] > 0).sum(axis=1), [3, 2])
+
+
+def test_limbs_longer_than_a_plausible_limb_are_not_scored():
+    from staf_deploy.poses import DecoderOptions
+
+    # A person taller than the grid (46 cells): its thighs and shins are longer than 0.35 of it.
+    poses = sequence_poses([Walker(x=40, feet_y=90, height=100)], 1)[0]
+    poses[:, :, 2] = (poses[:, :, 1] >= 1) & (poses[:, :, 1] <= GRID_HW[0] - 2)
+    heatmaps, pafs, _ = oracle_fields(poses, np.zeros_like(poses), taf_links(SKELETON, "B"))
+    everything = Decoder(SKELETON, 8, DecoderOptions(max_limb_length=10.0))(heatmaps, pafs)
+    pruned = DECODER(heatmaps, pafs)
+    assert (everything.keypoints[:, :, 2] > 0).sum() > (pruned.keypoints[:, :, 2] > 0).sum()

@@ -15,7 +15,7 @@ from tiny_step import make_step_graph
 
 CAM01, CAM02 = SHARED_DATA / "cam01.mp4", SHARED_DATA / "cam02.mp4"
 needs_data = pytest.mark.skipif(not os.path.exists(CAM01), reason="shared sample videos not present")
-FRAME_HW = (360, 650)  # padded to 368 x 656 at height 360: the oracle's 46 x 82 grid
+FRAME_HW = (364, 650)  # padded to 368 x 656 at height 364: the oracle's 46 x 82 grid
 
 
 def walker_poses(num_frames):

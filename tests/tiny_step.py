@@ -32,7 +32,7 @@ def make_step_graph(path, poses, topology="B", height=368):
                      numpy_helper.from_array(np.array([0, 1, 2, 3], np.int64), "all_axes"),
                      numpy_helper.from_array(np.array([1], np.int64), "one_element"),
                      numpy_helper.from_array(np.array([1.0], np.float32), "one")]
-    outputs = []
+    outputs, channels = [], {}
     for position, name in enumerate(("heatmaps", "pafs", "tafs")):
         stacked = np.stack([frame[position] for frame in fields])[:, None].astype(np.float16)
         initializers.append(numpy_helper.from_array(stacked, f"{name}_all"))
@@ -40,6 +40,7 @@ def make_step_graph(path, poses, topology="B", height=368):
                   helper.make_node("Squeeze", [f"{name}_half", "zero"], [f"{name}_one"]),
                   helper.make_node("Cast", [f"{name}_one"], [name], to=TensorProto.FLOAT)]
         outputs.append(helper.make_tensor_value_info(name, TensorProto.FLOAT, list(stacked.shape[1:])))
+        channels[name] = int(stacked.shape[2])
     initializers.append(numpy_helper.from_array(np.array([0], np.int64), "zero"))
     graph = helper.make_graph(
         nodes, "playback",
@@ -52,6 +53,7 @@ def make_step_graph(path, poses, topology="B", height=368):
     card = {"format": "staf-step/1", "name": "playback", "model_type": "test", "topology": topology,
             "stride": oracle.STRIDE, "default_height": height, "skeleton": oracle.SKELETON,
             "taf_links": [list(map(int, link)) for link in links],
+            "outputs": {name: [1, count, "H/8", "W/8"] for name, count in channels.items()},
             "state": [{"input": "state_frame", "output": "next_state_frame", "shape": [1, 1, "H/8", "W/8"],
                        "dtype": "float32"}]}
     helper.set_model_props(model, {"staf_card": json.dumps(card)})

@@ -174,25 +174,31 @@ def _stopping_on_signals():
             signal.signal(number, handler)
 
 
-def run(video_path, output, model, provider, precision, height, multi_scale, output_format,
-        render, start, max_frames, reacquire_seconds, no_shot_detection, quiet):
+def _make_tracker(model, provider, precision, height, multi_scale, reacquire_seconds,
+                  no_shot_detection):
     from dataclasses import replace
 
+    from staf_deploy.pipeline import Tracker
+    from staf_deploy.tracks import TrackerOptions
+
+    options = TrackerOptions()
+    if reacquire_seconds is not None:
+        options = replace(options, reacquire_seconds=reacquire_seconds)
+    return Tracker(model, provider=provider, precision=precision, height=height,
+                   multi_scale=multi_scale, options=options, detect_shots=not no_shot_detection)
+
+
+def run(video_path, output, model, provider, precision, height, multi_scale, output_format,
+        render, start, max_frames, reacquire_seconds, no_shot_detection, quiet):
     from tqdm import tqdm
 
-    from staf_deploy.pipeline import Tracker
     from staf_deploy.prefetch import prefetched
-    from staf_deploy.tracks import TrackerOptions
     from staf_deploy.video import VideoError, open_video
 
     _check_outputs(output, output_format, render, video_path, model)
     source = open_video(video_path)
-    options = TrackerOptions()
-    if reacquire_seconds is not None:
-        options = replace(options, reacquire_seconds=reacquire_seconds)
-    tracker = Tracker(model, provider=provider, precision=precision, height=height,
-                      multi_scale=multi_scale, options=options,
-                      detect_shots=not no_shot_detection)
+    tracker = _make_tracker(model, provider, precision, height, multi_scale, reacquire_seconds,
+                            no_shot_detection)
 
     card = tracker.card
     remaining = max(source.frame_count - start, 0) or None
@@ -234,22 +240,14 @@ def run_live(source_name, output, model, provider, precision, height, multi_scal
              render, max_frames, duration, retry_for, reacquire_seconds, no_shot_detection,
              quiet):
     """Track a camera or stream: the newest frame each time; the summary says what was dropped."""
-    from dataclasses import replace
-
     from tqdm import tqdm
 
     from staf_deploy.live import open_live
-    from staf_deploy.pipeline import Tracker
-    from staf_deploy.tracks import TrackerOptions
     from staf_deploy.writers import OutputClosed
 
     _check_outputs(output, output_format, render, None, model)
-    options = TrackerOptions()
-    if reacquire_seconds is not None:
-        options = replace(options, reacquire_seconds=reacquire_seconds)
-    tracker = Tracker(model, provider=provider, precision=precision, height=height,
-                      multi_scale=multi_scale, options=options,
-                      detect_shots=not no_shot_detection)
+    tracker = _make_tracker(model, provider, precision, height, multi_scale, reacquire_seconds,
+                            no_shot_detection)
     source = open_live(source_name, retry_for=retry_for)  # after the model: streams wait for no one
     card = tracker.card
     tracks, frames_done, ended = set(), 0, None

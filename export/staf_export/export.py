@@ -11,7 +11,7 @@ from pathlib import Path
 import torch
 
 from staf_deploy.skeletons import SKELETONS
-from staf_deploy.step import CARD_FORMAT, CARD_KEY
+from staf_deploy.card import CARD_FORMAT, CARD_KEY
 from staf_deploy.writers import AtomicOutput
 from .network import STRIDE, StafStep
 from .weights import load_pretrained

@@ -7,7 +7,10 @@ NetworkStep throws it away. Then, after such a discarded run, each model runs FR
 the sample clip three ways: onnxruntime's CPU provider in fp32 (the reference); OpenVINO bf16
 on its own state (what a user gets); and OpenVINO bf16 fed the reference's fp32 state at every
 step (so only that one step's error is left). Printed per frame: max abs heatmap and PAF error
-of each bf16 run against fp32.
+of each bf16 run against fp32. Last, the sign of the error: over BIAS_FRAMES frames of vtest,
+the mean of bf16 minus fp32 where fp32's keypoint heatmaps exceed 0.1, and the same for PAF
+magnitudes (a negative figure: bf16 shrinks the fields, so weak people fall under the
+decoder's threshold).
 
     python bench/bf16_drift.py [MODEL.onnx ...] [--frames 12]
 """
@@ -23,6 +26,10 @@ sys.path.insert(0, str(REPO))
 from precision_check import MODELS  # noqa: E402
 from step_latency import real_frames  # noqa: E402
 from staf_deploy.step import FIELD_NAMES, NetworkStep, zero_state  # noqa: E402
+from staf_deploy.video import open_video  # noqa: E402
+
+VTEST = REPO.parent / "shared" / "data" / "vtest.avi"
+BIAS_FRAMES = 40
 
 
 def run_step(session, card, frame, state):
@@ -68,6 +75,21 @@ def drift(model, frames):
     return rows
 
 
+def bias(model):
+    """Mean signed bf16 - fp32 error where fp32's keypoint heatmaps / PAF magnitudes > 0.1."""
+    reference = NetworkStep(model, provider="cpu", precision="fp32")
+    bf16 = NetworkStep(model, provider="openvino", precision="bf16")
+    keypoints = len(reference.card["skeleton"]["keypoints"])
+    heatmaps, pafs = [], []
+    for _, _, frame in open_video(VTEST).frames(max_frames=BIAS_FRAMES):
+        expected, got = reference(frame), bf16(frame)
+        fp32, low = expected.heatmaps[:keypoints], got.heatmaps[:keypoints]
+        heatmaps.append(float((low - fp32)[fp32 > 0.1].mean()))
+        strong = np.abs(expected.pafs) > 0.1
+        pafs.append(float((np.abs(got.pafs) - np.abs(expected.pafs))[strong].mean()))
+    return float(np.mean(heatmaps)), float(np.mean(pafs))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("models", nargs="*", type=Path, default=MODELS)
@@ -82,6 +104,9 @@ def main():
               "fed fp32 state: heatmaps, PAFs")
         for index, row in enumerate(drift(model, frames)):
             print(f"  frame {index:>2}  {row[0]:.3f} {row[1]:.3f} | {row[2]:.3f} {row[3]:.3f}")
+        heatmap_bias, paf_bias = bias(model)
+        print(f"{model.name}: bf16 - fp32 over {BIAS_FRAMES} vtest frames where fp32 > 0.1: "
+              f"heatmaps {heatmap_bias:+.4f}, PAF magnitudes {paf_bias:+.4f}")
 
 
 if __name__ == "__main__":

@@ -24,19 +24,12 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 from precision_check import MODELS  # noqa: E402
-from step_latency import real_frames  # noqa: E402
-from staf_deploy.step import FIELD_NAMES, NetworkStep, zero_state  # noqa: E402
+from step_latency import real_frames, run_step  # noqa: E402
+from staf_deploy.step import NetworkStep, zero_state  # noqa: E402
 from staf_deploy.video import open_video  # noqa: E402
 
 VTEST = REPO.parent / "shared" / "data" / "vtest.avi"
 BIAS_FRAMES = 40
-
-
-def run_step(session, card, frame, state):
-    outputs = list(FIELD_NAMES) + [spec["output"] for spec in card["state"]]
-    result = session.run(outputs, {"image": frame,
-                                   **{spec["input"]: s for spec, s in zip(card["state"], state)}})
-    return result[:len(FIELD_NAMES)], result[len(FIELD_NAMES):]
 
 
 def max_errors(fields, reference):

@@ -28,8 +28,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 from precision_check import MODELS, engines, record_engine_rows  # noqa: E402
-from step_latency import real_frames  # noqa: E402
-from staf_deploy.step import FIELD_NAMES, NetworkStep, zero_state  # noqa: E402
+from step_latency import real_frames, run_step  # noqa: E402
+from staf_deploy.step import NetworkStep, zero_state  # noqa: E402
 
 VIDEO = REPO.parent / "shared" / "data" / "vtest.avi"
 SIZES = ((368, 496), (368, 656))
@@ -44,20 +44,18 @@ def step_times(model, steps, warmup):
         runs = []
         for engine in figures:
             network = NetworkStep(model, *engine)
-            outputs = list(FIELD_NAMES) + [spec["output"] for spec in network.card["state"]]
-            state = {spec["input"]: zeros for spec, zeros in
-                     zip(network.card["state"], zero_state(network.card, (height // 8,
-                                                                          width // 8)))}
-            runs.append((engine, network.session, outputs, state, []))
-        for index, frame in enumerate(frames):
-            for engine, session, outputs, state, times in runs:
+            state = zero_state(network.card, (height // 8, width // 8))
+            runs.append([engine, network, state, []])
+        for frame in frames:
+            for run in runs:
+                engine, network, state, times = run
                 start = time.perf_counter()
-                result = session.run(outputs, {"image": frame, **state})
+                _, run[2] = run_step(network.session, network.card, frame, state)
                 times.append(1000 * (time.perf_counter() - start))
-                state.update(zip(state, result[len(FIELD_NAMES):]))
-        for engine, _, _, _, times in runs:
+        for engine, _, _, times in runs:
             figures[engine][f"{height}x{width}"] = round(statistics.median(times[warmup:]), 1)
     return figures
+
 
 def end_to_end(model, engine, frames):
     """fps of a whole staf-track process on VIDEO (start-up included) and its peak RSS in MB."""

@@ -67,6 +67,12 @@ def worker(model, video_path, frames, every, engine, out):
     from staf_deploy.writers import make_writer
     stages.append(("staf_deploy", rss_mb()))
 
+    from staf_deploy.engines import choose_engine, openvino_device
+    from staf_deploy.step import card_before_session
+
+    if choose_engine(card_before_session(model), *engine).provider == "openvino":
+        openvino_device()
+        stages.append(("OpenVINO plugin registered", rss_mb()))
     source = open_video(video_path)
     tracker = Tracker(model, provider=engine[0], precision=engine[1])
     stages.append((f"session ({tracker.network.engine})", rss_mb()))

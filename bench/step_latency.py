@@ -24,7 +24,7 @@ from onnx import numpy_helper, shape_inference
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-from staf_deploy.step import CARD_KEY, validate_card, zero_state  # noqa: E402
+from staf_deploy.step import CARD_KEY, FIELD_NAMES, NetworkStep, zero_state  # noqa: E402
 
 DEFAULT_MODELS = ["staf-I-B-coco18.onnx", "staf-II-B-coco18.onnx", "staf-III-B-coco18.onnx"]
 CLIP = REPO / "samples" / "vtest-walkers.mp4"
@@ -71,23 +71,24 @@ def real_frames(height, width, count):
     return frames
 
 
+def run_step(session, card, frame, state):
+    """One step of a step graph's session: (fields, next state), state in card["state"] order."""
+    outputs = list(FIELD_NAMES) + [spec["output"] for spec in card["state"]]
+    result = session.run(outputs, {"image": frame,
+                                   **{spec["input"]: s for spec, s in zip(card["state"], state)}})
+    return result[:len(FIELD_NAMES)], result[len(FIELD_NAMES):]
+
+
 def time_steps(model_path, frames, warmup, threads):
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = threads
-    session = ort.InferenceSession(str(model_path), options, providers=["CPUExecutionProvider"])
-    card = validate_card(model_path, session)
-    grid = (frames[0].shape[1] // 8, frames[0].shape[2] // 8)
-    state = {spec["input"]: zeros
-             for spec, zeros in zip(card["state"], zero_state(card, grid))}
-    outputs = ["heatmaps", "pafs", "tafs"] + [s["output"] for s in card["state"]]
+    network = NetworkStep(model_path, provider="cpu", threads=threads)
+    card = network.card
+    state = zero_state(card, (frames[0].shape[1] // 8, frames[0].shape[2] // 8))
     times = []
     for index, frame in enumerate(frames[:warmup] + frames):
         start = time.perf_counter()
-        result = session.run(outputs, {"image": frame, **state})
-        elapsed = time.perf_counter() - start
-        state = dict(zip(state, result[3:]))
+        _, state = run_step(network.session, card, frame, state)
         if index >= warmup:
-            times.append(1000 * elapsed)
+            times.append(1000 * (time.perf_counter() - start))
     return card, times
 
 

@@ -15,8 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .card import CARD_KEY, FIELD_NAMES, CardError, check_outputs, parse_card, \
-    read_card  # noqa: F401
+from .card import CARD_KEY, FIELD_NAMES, CardError, check_outputs, parse_card, read_card
 from .engines import choose_engine, session_arguments
 from .onnx_metadata import NotProtobuf, read_metadata
 

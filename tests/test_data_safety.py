@@ -474,7 +474,7 @@ def test_the_tiny_model_with_its_card_runs(tmp_path):
 
 
 @pytest.mark.parametrize("broken, word", [({"heatmap_channels": 5}, "heatmaps"),
-                                          ({"state_channels": 7}, "next_state_features")])
+                                          ({"state_channels": 7}, "next_state_taf_memory")])
 def test_outputs_that_break_the_card_stop_at_the_first_frame(tmp_path, broken, word):
     model = tiny_step_model(tmp_path / "liar.onnx", json.dumps(shipped_card()), **broken)
     result, lines = run(SAMPLE, "-o", tmp_path / "t.json", "--model", model, "--max-frames", 3)
@@ -590,3 +590,27 @@ def test_staf_export_never_writes_over_its_weights(tmp_path, paf_weights):
     result = CliRunner().invoke(staf_export, ["--weights", str(weights), "-o", str(weights)])
     assert result.exit_code == 1 and "--weights" in result.output, result.output
     assert weights.read_bytes() == paf_weights.read_bytes()
+
+
+def test_staf_export_never_writes_over_the_model_it_reads(tmp_path):
+    pytest.importorskip("torch")
+    from cli.export import main as staf_export
+
+    model = tmp_path / "step.onnx"
+    model.write_bytes(DEFAULT_MODEL.read_bytes())
+    result = CliRunner().invoke(staf_export, ["--from-model", str(model), "-o", str(model)])
+    assert result.exit_code == 1 and "--from-model" in result.output, result.output
+    assert model.read_bytes() == DEFAULT_MODEL.read_bytes()
+
+
+def test_staf_export_from_a_file_that_is_not_a_step_graph_is_one_line(tmp_path):
+    pytest.importorskip("torch")
+    from cli.export import main as staf_export
+
+    model = tmp_path / "notes.onnx"
+    model.write_text("not a model")
+    result = CliRunner().invoke(staf_export, ["--from-model", str(model), "-o",
+                                              str(tmp_path / "out.onnx")])
+    assert result.exit_code == 1 and "not a STAF step graph" in result.output, result.output
+    assert len(result.output.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.onnx"]

@@ -12,7 +12,9 @@ torch = pytest.importorskip("torch")
 
 from conftest import REFERENCE, SHARED_DATA  # noqa: E402
 from staf_deploy.skeletons import SKELETONS, taf_links  # noqa: E402
-from staf_export.export import CARD_KEY, build_step, export_step, model_card  # noqa: E402
+from staf_export.export import (CARD_KEY, build_step, export_step, model_card,  # noqa: E402
+                                step_from_graph)
+from staf_export.network import FEATURE_CHANNELS  # noqa: E402
 
 CASES = ["astronaut_432x368", "basketball1_656x368", "vtest400_656x496", "messi5_320x200"]
 
@@ -96,3 +98,76 @@ def test_exported_step_matches_pytorch_over_a_real_sequence(tmp_path, paf_weight
         (choose,) = [n for n in graph.node if n.op_type == "If"]
         then_branch = next(a.g for a in choose.attribute if a.name == "then_branch")
         assert sum(n.op_type == "Conv" for n in then_branch.node) == 20
+
+
+def randomised(step, seed=0):
+    """The step with every parameter random, the TAF residual switched on among them."""
+    generator = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for parameter in step.parameters():
+            parameter.copy_(0.1 * torch.randn(parameter.shape, generator=generator))
+    return step
+
+
+def concatenated_step(step, features, previous):
+    """One step as the paper writes it: every block on the concatenation of its inputs, the
+    previous frame's features V^{t-1} kept whole. previous: None on a first frame, else
+    (features, pafs, heatmaps, tafs) of the previous frame."""
+    if step.model_type == "I":
+        pafs, heatmaps = step.multi_stage(features)
+        prev_features, prev_pafs, _, prev_tafs = previous or (features, pafs, None,
+                                                              torch.zeros_like(pafs[:, :1])
+                                                              .expand(-1, step.taf_channels,
+                                                                      -1, -1))
+        tafs = step.taf.warm_start(pafs) + step.taf.residual(
+            torch.cat([prev_features, features, prev_pafs, pafs, prev_tafs], 1))
+        return pafs, heatmaps, tafs
+    stage = step.stages[0]
+    prev_features, prev_pafs, prev_heatmaps, prev_tafs = previous or (
+        features, stage.paf(features), stage.heatmap(features),
+        torch.zeros(1, step.taf_channels, *features.shape[2:]))
+    if step.model_type == "II":
+        pafs, heatmaps = step.recurrent(features, prev_pafs, prev_heatmaps)
+        block_input = torch.cat([prev_features, features, prev_pafs, pafs, prev_tafs], 1)
+    else:
+        block_input = torch.cat([prev_pafs, features, prev_features, prev_tafs], 1)
+        pafs = step.stages[1].paf(block_input)
+        heatmaps = step.stages[1].heatmap(torch.cat([pafs, prev_heatmaps, features], 1))
+    return pafs, heatmaps, step.taf.warm_start(pafs) + step.taf.residual(block_input)
+
+
+@pytest.mark.parametrize("model_type", ["I", "II", "III"])
+def test_the_state_memory_gives_the_fields_of_the_concatenated_blocks(model_type):
+    """The state carries V^{t-1} as its share of each block's first layer; the fields must be
+    those of the blocks run on the whole V^{t-1}, frame after frame."""
+    step = randomised(build_step(model_type, "B")).eval()
+    generator = torch.Generator().manual_seed(1)
+    frames = [torch.rand(1, FEATURE_CHANNELS, 6, 7, generator=generator) for _ in range(4)]
+    state, previous = step.zero_state(6, 7), None
+    assert sum(step.state_channels().values()) < FEATURE_CHANNELS / 3
+    with torch.no_grad():
+        for features in frames:
+            heatmaps, pafs, tafs, *state = step.step_from_features(features, *state)
+            expected = concatenated_step(step, features, previous)
+            for name, ours, theirs in zip(("pafs", "heatmaps", "tafs"), (pafs, heatmaps, tafs),
+                                          expected):
+                assert torch.allclose(ours, theirs, atol=1e-4, rtol=1e-4), name
+            previous = (features, pafs, heatmaps, tafs)
+    assert tafs.abs().max() > 0.1  # the residual took part
+
+
+def test_a_graphs_weights_load_back_into_the_step(tmp_path):
+    """staf-export --from-model rebuilds the step from a graph's weights, including the biases
+    the exporter drops (all zero) or shares (equal values)."""
+    step = randomised(build_step("II", "B"))
+    with torch.no_grad():
+        step.taf.warm_start.bias.zero_()
+        step.taf.residual.layers[4].pointwise.bias.copy_(step.stages[1].paf.layers[4]
+                                                         .pointwise.bias[:1].expand(76))
+    path = export_step(step, tmp_path / "step.onnx", model_card(step))
+    loaded, card = step_from_graph(path)
+    assert card["model_type"] == "II" and card["state"] == model_card(step)["state"]
+    ours, theirs = loaded.state_dict(), step.state_dict()
+    assert ours.keys() == theirs.keys()
+    for name in ours:
+        assert torch.equal(ours[name], theirs[name]), name

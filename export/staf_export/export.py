@@ -46,6 +46,51 @@ def build_step(model_type, topology, skeleton="COCO-18", graph_path=None):
     return step.eval()
 
 
+def step_from_graph(path):
+    """The StafStep whose weights an exported step graph carries, and the graph's card.
+
+    Re-exporting it writes the same model with the current network code (a cheaper graph, a
+    smaller state). Every weight is in the graph under its own name; a bias may not be: the
+    exporter drops all-zero Conv biases and shares one initializer among equal ones, so a bias
+    is whatever its Conv node adds, if anything.
+    """
+    import onnx
+    from onnx import numpy_helper
+
+    from staf_deploy.card import parse_card
+
+    model = onnx.load(path)
+    card = parse_card({p.key: p.value for p in model.metadata_props}[CARD_KEY])
+    skeleton = next(name for name, value in SKELETONS.items()
+                    if value["keypoints"] == card["skeleton"]["keypoints"])
+    step = StafStep(card["model_type"], card["topology"], SKELETONS[skeleton],
+                    recurrent_stage=card["recurrent_stage"] or RECURRENT_STAGE)
+    stored, conv_bias = {}, {}
+    graphs = [model.graph]
+    while graphs:  # If branches hold the first-frame path's weights
+        graph = graphs.pop()
+        stored.update({t.name: numpy_helper.to_array(t) for t in graph.initializer})
+        sliced_from = {n.output[0]: n.input[0] for n in graph.node if n.op_type == "Slice"}
+        for node in graph.node:
+            if node.op_type == "Conv":  # a layer's share of a concatenation slices its weight
+                weight = sliced_from.get(node.input[1], node.input[1])
+                bias = weight.removesuffix(".weight") + ".bias"
+                conv_bias[bias] = conv_bias.get(bias) or list(node.input[2:3])
+        graphs += [a.g for node in graph.node for a in node.attribute if a.HasField("g")]
+    weights = step.state_dict()
+    for name, value in weights.items():
+        bias_input = conv_bias.get(name)
+        source = name if name in stored else bias_input[0] if bias_input else None
+        if source in stored:
+            weights[name] = torch.from_numpy(stored[source].copy()).reshape(value.shape)
+        elif bias_input == []:  # a Conv without a bias input
+            weights[name] = torch.zeros_like(value)
+        else:
+            raise ValueError(f"{path}: the graph has no weights for {name}")
+    step.load_state_dict(weights)
+    return step.eval(), card
+
+
 def model_slug(skeleton_name):
     """"COCO-18" -> "coco18", as the shipped files are named."""
     return "".join(c for c in skeleton_name.lower() if c.isalnum())
@@ -55,13 +100,18 @@ def state_names(step):
     return list(step.state_channels()) + ["started"]
 
 
-def model_card(step, weights_sha256=None, training=None):
-    grid = ["H/8", "W/8"]
+def state_spec(step):
+    """The card's "state": every state input, its output and shape, in graph input order."""
     state = [{"input": f"state_{name}", "output": f"next_state_{name}",
-              "shape": [1, channels, *grid], "dtype": "float32"}
+              "shape": [1, channels, "H/8", "W/8"], "dtype": "float32"}
              for name, channels in step.state_channels().items()]
     state.append({"input": "state_started", "output": "next_state_started", "shape": [1],
                   "dtype": "float32"})
+    return state
+
+
+def model_card(step, weights_sha256=None, training=None):
+    grid = ["H/8", "W/8"]
     return {
         "format": CARD_FORMAT,
         "name": f"staf-{step.model_type}-{step.topology}-{model_slug(step.skeleton['name'])}",
@@ -79,7 +129,7 @@ def model_card(step, weights_sha256=None, training=None):
         "skeleton": step.skeleton,
         "taf_links": step.links,
         "taf_channels": [[2 * i, 2 * i + 1] for i in range(len(step.links))],
-        "state": state,
+        "state": state_spec(step),
         "first_frame": FIRST_FRAME[step.model_type],
         "recurrent_stage": None if step.model_type == "I" else step.recurrent_stage,
         "parameters": sum(p.numel() for p in step.parameters()),
@@ -102,8 +152,11 @@ def sha256_of(path):
 
 
 def export_step(step, path, card, example_height=DEFAULT_HEIGHT, example_width=496):
-    """Write `step` as an ONNX graph with dynamic H, W (multiples of 8) and `card` in metadata."""
+    """Write `step` as an ONNX graph with dynamic H, W (multiples of 8) and `card` in metadata
+    (its "state" as the step defines it)."""
     import onnx
+
+    card = dict(card, state=state_spec(step))
 
     names = state_names(step)
     image = torch.zeros(1, example_height, example_width, 3, dtype=torch.uint8)

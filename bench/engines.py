@@ -144,8 +144,22 @@ def print_row(row, sizes):
 def machine():
     import onnxruntime
 
-    return {"cores": os.cpu_count(), "onnxruntime": onnxruntime.__version__,
+    return {"cores": os.cpu_count(), **cpu(), "onnxruntime": onnxruntime.__version__,
             "load_average": os.getloadavg()[0], "python": sys.version.split()[0]}
+
+
+def cpu():
+    """The CPU's name and the instruction sets that decide OpenVINO's precisions (Linux)."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return {}
+    fields = dict(line.split(":", 1) for line in lines if ":" in line)
+    fields = {key.strip(): value.strip() for key, value in fields.items()}
+    flags = set(fields.get("flags", "").split())
+    return {"cpu": fields.get("model name"),
+            "cpu_features": sorted(flags & {"avx2", "avx512f", "avx512_vnni", "avx512_bf16",
+                                            "avx512_fp16", "amx_bf16", "amx_int8"})}
 
 if __name__ == "__main__":
     main()

@@ -581,26 +581,17 @@ def test_staf_export_refuses_a_missing_folder_as_staf_track_does(tmp_path, paf_w
     assert everything_under(tmp_path) == []
 
 
-def test_staf_export_never_writes_over_its_weights(tmp_path, paf_weights):
+@pytest.mark.parametrize("flag", ["--weights", "--from-model"])
+def test_staf_export_never_writes_over_what_it_reads(tmp_path, flag, request):
     pytest.importorskip("torch")
     from cli.export import main as staf_export
 
-    weights = tmp_path / "graph_opt.pb"
-    weights.write_bytes(paf_weights.read_bytes())
-    result = CliRunner().invoke(staf_export, ["--weights", str(weights), "-o", str(weights)])
-    assert result.exit_code == 1 and "--weights" in result.output, result.output
-    assert weights.read_bytes() == paf_weights.read_bytes()
-
-
-def test_staf_export_never_writes_over_the_model_it_reads(tmp_path):
-    pytest.importorskip("torch")
-    from cli.export import main as staf_export
-
-    model = tmp_path / "step.onnx"
-    model.write_bytes(DEFAULT_MODEL.read_bytes())
-    result = CliRunner().invoke(staf_export, ["--from-model", str(model), "-o", str(model)])
-    assert result.exit_code == 1 and "--from-model" in result.output, result.output
-    assert model.read_bytes() == DEFAULT_MODEL.read_bytes()
+    source = request.getfixturevalue("paf_weights") if flag == "--weights" else DEFAULT_MODEL
+    read = tmp_path / source.name
+    read.write_bytes(source.read_bytes())
+    result = CliRunner().invoke(staf_export, [flag, str(read), "-o", str(read)])
+    assert result.exit_code == 1 and flag in result.output, result.output
+    assert read.read_bytes() == source.read_bytes()
 
 
 def test_staf_export_from_a_file_that_is_not_a_step_graph_is_one_line(tmp_path):

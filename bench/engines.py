@@ -12,7 +12,9 @@ For every model and every engine (provider, precision) available here:
     python bench/engines.py [MODEL.onnx ...] [--e2e-frames N] [--record] [--json F]
 
 --record stores step_ms (the 368 x 496 median, which `--precision auto` compares), the step
-times at both sizes, the end-to-end fps and peak RSS in each card's measured.engines rows.
+times at both sizes, the end-to-end fps and peak RSS in each card's measured.engines rows,
+with the machine that timed them (timed_on: cores, CPU and the instruction sets that decide
+OpenVINO's precisions): step times from different CPUs do not compare.
 """
 
 import argparse
@@ -107,7 +109,7 @@ def run(models, steps=40, warmup=5, e2e_frames=None, record=False):
                 {"provider": r["provider"], "precision": r["precision"], "step_ms": r["step_ms"],
                  "step_ms_by_size": r["step_ms_by_size"],
                  "end_to_end_vtest_fps": r["end_to_end_vtest"]["fps"],
-                 "peak_rss_mb": r["end_to_end_vtest"]["peak_rss_mb"]}
+                 "peak_rss_mb": r["end_to_end_vtest"]["peak_rss_mb"], "timed_on": machine()}
                 for r in rows if r["model"] == model.name])
     default = end_to_end(None, ("auto", "auto"), e2e_frames)
     print(f"default (no --model, --provider auto --precision auto): {default['summary']}; "

@@ -105,11 +105,12 @@ def run(models, steps=40, warmup=5, e2e_frames=None, record=False):
             rows.append(row)
             print_row(row, sizes)
         if record:
+            timed_on = machine()
             record_engine_rows(model, [
                 {"provider": r["provider"], "precision": r["precision"], "step_ms": r["step_ms"],
                  "step_ms_by_size": r["step_ms_by_size"],
                  "end_to_end_vtest_fps": r["end_to_end_vtest"]["fps"],
-                 "peak_rss_mb": r["end_to_end_vtest"]["peak_rss_mb"], "timed_on": machine()}
+                 "peak_rss_mb": r["end_to_end_vtest"]["peak_rss_mb"], "timed_on": timed_on}
                 for r in rows if r["model"] == model.name])
     default = end_to_end(None, ("auto", "auto"), e2e_frames)
     print(f"default (no --model, --provider auto --precision auto): {default['summary']}; "

@@ -32,8 +32,9 @@ def compare(graphs, engine, frames, warmup):
     for path in graphs:
         network = NetworkStep(path, *engine)
         state = zero_state(network.card, (SIZE[0] // 8, SIZE[1] // 8))
-        run_step(network.session, network.card, frames[0], state)  # as NetworkStep: OpenVINO's
-        runs.append([network, state, []])  # first run at a new size is thrown away
+        # As NetworkStep does, OpenVINO's first run at a new size is thrown away.
+        run_step(network.session, network.card, frames[0], state)
+        runs.append([network, state, []])
     difference = 0.0
     for frame in frames:
         fields = []

@@ -31,7 +31,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 from staf_deploy.card import FIELD_NAMES  # noqa: E402
-from staf_deploy.step import NetworkStep, network_input_size, zero_state  # noqa: E402
+from staf_deploy.step import NetworkStep, network_image, zero_state  # noqa: E402
 from staf_deploy.video import open_video  # noqa: E402
 
 DATA = REPO.parent / "shared" / "data"
@@ -55,13 +55,10 @@ def calibration_feeds(model):
     for frames in sequences:
         state = None
         for frame in frames:
-            scale, (h, w), (ph, pw) = network_input_size(*frame.shape[:2], card["default_height"],
-                                                         card["stride"])
-            image = np.zeros((1, ph, pw, 3), np.uint8)
-            image[0, :h, :w] = cv2.resize(frame, (w, h), interpolation=cv2.INTER_AREA
-                                          if scale < 1 else cv2.INTER_CUBIC)
+            image, _, _ = network_image(frame, card["default_height"], card["stride"])
             if state is None:
-                state = zero_state(card, (ph // card["stride"], pw // card["stride"]))
+                state = zero_state(card, (image.shape[1] // card["stride"],
+                                          image.shape[2] // card["stride"]))
             feed = {"image": image, **{spec["input"]: value
                                        for spec, value in zip(card["state"], state)}}
             state = step.session.run(None, feed)[len(FIELD_NAMES):]

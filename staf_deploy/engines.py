@@ -147,9 +147,9 @@ def session_arguments(engine, threads=0):
     options = ort.SessionOptions()
     options.intra_op_num_threads = threads
     if engine.provider == "cpu":
-        # The memory pattern plans one block for every intermediate of a run: 40 MB more peak
-        # RSS for Model I-B at 368 x 496 than allocating from the arena as tensors die, at the
-        # same speed (README, "Performance").
+        # The memory pattern plans one block for every intermediate of a run: about 40 MB more
+        # peak RSS for Model I-B at 368 x 496 than allocating from the arena as tensors die, at
+        # the same speed (bench/memory_pattern.py).
         options.enable_mem_pattern = False
     if engine.provider != "openvino":
         yield options, ["CUDAExecutionProvider", "CPUExecutionProvider"] \

@@ -100,6 +100,16 @@ def network_input_size(frame_height, frame_width, height, stride):
     return scale, size, padded
 
 
+def network_image(frame_bgr, height, stride):
+    """The step graph's `image` input for a frame: (image (1, H, W, 3) uint8, scale, (h, w) of
+    the resized frame inside its padding), as network_input_size sizes it."""
+    scale, (h, w), (ph, pw) = network_input_size(*frame_bgr.shape[:2], height, stride)
+    image = np.zeros((1, ph, pw, 3), np.uint8)
+    image[0, :h, :w] = cv2.resize(frame_bgr, (w, h), interpolation=cv2.INTER_AREA
+                                  if scale < 1 else cv2.INTER_CUBIC)
+    return image, scale, (h, w)
+
+
 class NetworkStep:
     """Runs one STAF step graph frame by frame at one or several input heights.
 
@@ -138,10 +148,8 @@ class NetworkStep:
     def _run_scale(self, index, frame_bgr, height):
         import onnxruntime as ort
 
-        scale, (h, w), (ph, pw) = network_input_size(*frame_bgr.shape[:2], height, self.stride)
-        image = np.zeros((1, ph, pw, 3), np.uint8)
-        image[0, :h, :w] = cv2.resize(frame_bgr, (w, h), interpolation=cv2.INTER_AREA
-                                      if scale < 1 else cv2.INTER_CUBIC)
+        image, scale, (h, w) = network_image(frame_bgr, height, self.stride)
+        ph, pw = image.shape[1:3]
         grid = (ph // self.stride, pw // self.stride)
         state = self.states[index]
         first = state is None or state[0].shape()[-2:] != list(grid)

@@ -46,8 +46,10 @@ class Clip:
     gt_height: int  # input height of the pseudo-ground-truth run
 
 
-CLIPS = [Clip(DATA / "vtest.avi", 0, 300, 576), Clip(DATA / "cam02.mp4", 0, 100, 736)]
-QUICK_FRAMES = {"vtest.avi": 40, "cam02.mp4": 24}
+FOOTAGE = REPO / "build" / "footage"  # bench/fetch_footage.py's
+CLIPS = [Clip(DATA / "vtest.avi", 0, 300, 576), Clip(DATA / "cam02.mp4", 0, 100, 736),
+         Clip(FOOTAGE / "singleperson_cam01.mp4", 0, 100, 736)]
+QUICK_FRAMES = {"vtest.avi": 40, "cam02.mp4": 24, "singleperson_cam01.mp4": 24}
 GT_MODEL = REPO / "models" / "staf-I-B-coco18.onnx"
 
 
@@ -155,6 +157,9 @@ def print_row(row):
 
 def clips_for(quick, names=None):
     clips = [c for c in CLIPS if names is None or c.path.name in names]
+    if any(c.path.parent == FOOTAGE and not c.path.is_file() for c in clips):
+        from fetch_footage import fetch
+        fetch(FOOTAGE)
     if not quick:
         return clips
     return [Clip(c.path, c.start, QUICK_FRAMES[c.path.name], c.gt_height) for c in clips]
@@ -171,7 +176,8 @@ def main():
     parser.add_argument("--height", type=int, default=368, help="the tested model's input height")
     parser.add_argument("--quick", action="store_true", help="a few frames per clip")
     parser.add_argument("--clips", nargs="+", choices=[c.path.name for c in CLIPS],
-                        help="only these clips (cam02.mp4 is held out of training)")
+                        help="only these clips (cam02.mp4 and singleperson_cam01.mp4 are held "
+                             "out of training)")
     parser.add_argument("--json", type=Path, help="also save the figures here")
     parser.add_argument("--record", action="store_true",
                         help="store each model's STAF rows in its model card (ONNX metadata)")

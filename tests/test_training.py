@@ -1,6 +1,10 @@
-"""Video Mode training: labels move with the augmentation, identities match, the loss falls."""
+"""Model II training: labels move with the augmentation and the crop, identities match, the
+training forward pass is the exported step's, Image Mode runs on first frames, the loss falls."""
+
+import json
 
 import numpy as np
+import onnx
 import onnxruntime as ort
 import pytest
 
@@ -8,9 +12,10 @@ torch = pytest.importorskip("torch")
 
 from conftest import SHARED_DATA  # noqa: E402
 from staf_export.export import build_step, export_step, model_card  # noqa: E402
-from staf_export.training import (Labeller, TrainingConfig, clip_loss, match_people,  # noqa: E402
-                                  move_poses, read_video, real_clip, synthetic_clip,
-                                  similarity_path, train)
+from staf_export.training import (Labeller, StudentFrames, TrainingConfig,  # noqa: E402
+                                  corrupt_state, label_frames, load_footage, make_window,
+                                  match_people, move_poses, moved_footage, read_video,
+                                  save_footage, similarity_path, spatial_loss, taf_loss, train)
 
 
 def test_move_poses_follows_the_affine_map_and_drops_what_leaves_the_grid():
@@ -48,38 +53,136 @@ def test_match_people_is_conservative():
 
 
 @pytest.fixture(scope="module")
-def small_clips(paf_weights):
-    config = TrainingConfig(sequence_length=3)
+def small_footage(paf_weights):
+    config = TrainingConfig(sequence_length=3, moved_frames=3, crop_cells=(24, 32))
     labeller = Labeller(build_step("I", "B", graph_path=paf_weights), config)
-    frames = read_video(SHARED_DATA / "vtest.avi", 1.0)[400:403]
+    frames = read_video(SHARED_DATA / "vtest.avi", 1.0, 400, 3)
     crop = [f[120:376, 440:760] for f in frames]  # 256 x 320 with two walkers
-    rng = np.random.default_rng(0)
-    real = real_clip("vtest 400-402", crop, labeller, config)
-    synthetic = synthetic_clip("vtest 400 moved", crop[0], labeller, config, rng)
-    return config, real, synthetic
+    real = label_frames("vtest 400-402", crop, labeller)
+    moved = moved_footage("vtest 400 moved", crop[0], labeller, config, np.random.default_rng(0))
+    return config, real, moved
 
 
-def test_labels_have_people_and_identities(small_clips):
-    config, real, synthetic = small_clips
-    assert real.tracks.shape[1] >= 2  # people followed over all three frames
-    assert (real.tracks[..., 2] > 0).sum(axis=2).min() >= config.label_min_keypoints - 3
+def test_labels_have_people_and_identities(small_footage):
+    config, real, moved = small_footage
+    window = make_window(real, [0, 1, 2], (0, 0, 32, 40), config)
+    assert window.tracks.shape[1] >= 2  # people followed over all three frames
+    assert (window.tracks[..., 2] > 0).sum(axis=2).min() >= config.label_min_keypoints - 3
     step = build_step("I", "B")
-    tafs = real.taf_targets(step.links, config.taf_width)
+    tafs = window.taf_targets(step.links, config.taf_width)
     assert tafs.shape == (3, 2 * len(step.links), 32, 40)
-    assert np.abs(tafs).max() == pytest.approx(1, abs=1e-5)
-    assert synthetic.tracks.shape[0] == 3 and synthetic.tracks.shape[1] >= 2
+    assert tafs.abs().max().item() == pytest.approx(1, abs=1e-5)
+    assert moved.tracks.shape[0] == 3 and moved.tracks.shape[1] >= 2
 
 
-def test_a_few_training_steps_lower_the_loss_and_the_export_still_runs(small_clips, tmp_path,
+def test_a_window_crop_moves_the_labels_with_it(small_footage):
+    config, real, _ = small_footage
+    whole = make_window(real, [0, 1], (0, 0, 32, 40), config)
+    cropped = make_window(real, [0, 1], (4, 6, 24, 32), config)
+    assert torch.equal(cropped.features, whole.features[:, :, 4:28, 6:38])
+    inside = cropped.tracks[..., 2] > 0
+    assert inside.any()
+    shifted = whole.tracks[..., :2] - [6, 4]
+    assert np.allclose(cropped.tracks[..., :2][inside], shifted[inside])
+    assert (cropped.tracks[..., 0][inside] <= 31).all() and (cropped.tracks[..., 1][inside] <= 23).all()
+
+
+def test_corrupting_the_state_erases_only_the_chosen_person():
+    pafs, heatmaps = torch.ones(1, 38, 20, 30), torch.ones(1, 19, 20, 30)
+    person = np.zeros((1, 18, 3), np.float32)
+    person[0, :3] = [[5, 5, 1], [6, 9, 1], [7, 12, 1]]
+    kinds = {}
+    for seed in range(40):
+        erased_pafs, erased_heatmaps, kind = corrupt_state(pafs, heatmaps, person,
+                                                           np.random.default_rng(seed))
+        kinds[kind] = (erased_pafs, erased_heatmaps)
+    assert set(kinds) == {"zeroed", "blurred", "shifted", "erased"}
+    assert kinds["zeroed"][0].abs().sum() == 0
+    erased = kinds["erased"][1][0, 0]
+    assert erased[3:15, 3:10].abs().sum() == 0  # the person's box grown by 2 cells
+    assert (erased[16:, :] == 1).all() and (erased[:, 11:] == 1).all()
+
+
+def test_the_training_forward_pass_is_the_exported_steps():
+    """StudentFrames (cached depthwise filtering of the features) against StafStep itself."""
+    torch.manual_seed(0)
+    step = build_step("II", "B", image_mode_iterations=3)
+    for parameter in step.parameters():
+        torch.nn.init.normal_(parameter, std=0.05)
+    features = [torch.rand(1, 864, 10, 12) for _ in range(2)]
+    with torch.no_grad():
+        first = step.step_from_features(features[0], *step.zero_state(10, 12))
+        second = step.step_from_features(features[1], *first[3:])
+        frame = StudentFrames(step, features[0])
+        pafs, heatmaps = frame.first_frame_fields()
+        for _ in range(2):
+            pafs, heatmaps = frame.recurrent(pafs, heatmaps)
+        start_pafs = pafs
+        pafs, heatmaps = frame.recurrent(pafs, heatmaps)
+        tafs = frame.tafs(frame.taf_memory(), start_pafs, pafs, torch.zeros_like(first[2]))
+        for mine, theirs in zip((heatmaps, pafs, tafs), first[:3]):
+            assert torch.allclose(mine, theirs, atol=1e-5)
+        later = StudentFrames(step, features[1])
+        next_pafs, next_heatmaps = later.recurrent(pafs, heatmaps)
+        next_tafs = later.tafs(frame.taf_memory(), pafs, next_pafs, tafs)
+        for mine, theirs in zip((next_heatmaps, next_pafs, next_tafs), second[:3]):
+            assert torch.allclose(mine, theirs, atol=1e-5)
+
+
+def test_image_mode_runs_the_recurrent_stage_k_times_on_first_frames_only(tmp_path, paf_weights):
+    frame = read_video(SHARED_DATA / "vtest.avi", 1.0, 400, 2)
+    image = [torch.from_numpy(f[120:376, 440:760].copy())[None] for f in frame]
+    fields = {}
+    for k in (1, 3):
+        step = build_step("II", "B", graph_path=paf_weights, image_mode_iterations=k)
+        path = export_step(step, tmp_path / f"k{k}.onnx", model_card(step), 256, 320)
+        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        state = {i.name: np.zeros([d if isinstance(d, int) else {"height": 32}.get(
+            d.split("_")[0], 40) for d in i.shape], np.float32) for i in session.get_inputs()[1:]}
+        first = session.run(None, {"image": image[0].numpy(), **state})
+        with torch.no_grad():
+            expected = step(image[0], *step.zero_state(32, 40))
+        assert np.allclose(first[0], expected[0].numpy(), atol=1e-4)
+        fields[k] = first[0]
+        card = json.loads({p.key: p.value for p in onnx.load(path).metadata_props}["staf_card"])
+        assert card["image_mode_iterations"] == k
+        # Later frames: only one recurrent iteration, outside the first-frame If.
+        later = [n for n in onnx.load(path).graph.node if n.op_type == "Conv"]
+        if k == 1:
+            later_convs = len(later)
+        else:
+            assert len(later) == later_convs
+    assert np.abs(fields[3] - fields[1]).max() > 1e-3
+
+
+def test_labelled_footage_round_trips_through_the_cache(small_footage, tmp_path):
+    config, real, moved = small_footage
+    save_footage(tmp_path / "cache", config.labelling(), [real], [moved])
+    labelling, footage, held_out = load_footage(tmp_path / "cache")
+    assert labelling == config.labelling()
+    assert np.array_equal(footage[0].features, real.features)
+    assert np.array_equal(held_out[0].tracks, moved.tracks)
+    assert all(np.array_equal(a, b) for a, b in zip(footage[0].sure, real.sure))
+
+
+def test_a_few_training_steps_lower_the_loss_and_the_export_still_runs(small_footage, tmp_path,
                                                                        paf_weights):
-    config, real, synthetic = small_clips
+    config, real, moved = small_footage
+    window = make_window(real, [0, 1, 2], (0, 0, 32, 40), config)
     step = build_step("II", "B", graph_path=paf_weights)
-    before = sum(v.item() for v in clip_loss(step, real, config.taf_width).values())
-    train_config = TrainingConfig(model_type="II", topology="B", steps=6, learning_rate=3e-4)
+    rng = np.random.default_rng(0)
+    with torch.no_grad():
+        before = spatial_loss(step, window, 1, 0, 8, rng).item()
+        taf_before = taf_loss(step, window, 1, config.taf_width, 8).item()
+    train_config = TrainingConfig(spatial_steps=8, taf_steps=4, sequence_length=3,
+                                  learning_rate=1e-4, image_mode_iterations=1,
+                                  image_mode_share=0, recovery_probability=0,
+                                  crop_cells=(32, 40))
     train(step, [real], train_config, log=lambda message: None)
     with torch.no_grad():
-        after = sum(v.item() for v in clip_loss(step, real, config.taf_width).values())
-    assert after < before
+        after = spatial_loss(step, window, 1, 0, 8, rng).item()
+        taf_after = taf_loss(step, window, 1, config.taf_width, 8).item()
+    assert after < before and taf_after < taf_before
     path = export_step(step, tmp_path / "trained.onnx", model_card(step))
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     feeds = {"image": np.zeros((1, 64, 80, 3), np.uint8)}
@@ -88,3 +191,20 @@ def test_a_few_training_steps_lower_the_loss_and_the_export_still_runs(small_cli
                                       for d in value.shape], np.float32)
     heatmaps = session.run(["heatmaps"], feeds)[0]
     assert heatmaps.shape == (1, 19, 8, 10) and np.isfinite(heatmaps).all()
+
+
+def test_a_larger_teacher_labels_on_the_students_grid(paf_weights):
+    frame = read_video(SHARED_DATA / "vtest.avi", 1.0, 400, 1)[0][120:376, 440:760]
+    model_one = build_step("I", "B", graph_path=paf_weights)
+    labels = {scale: Labeller(model_one, TrainingConfig(teacher_scale=scale))(frame)
+              for scale in (1.0, 2.0)}
+    (features, pafs, heatmaps, poses), (big_features, big_pafs, big_heatmaps, big_poses) = \
+        labels[1.0], labels[2.0]
+    assert np.array_equal(big_features, features)  # the student's own input
+    assert big_pafs.shape == pafs.shape and big_heatmaps.shape == heatmaps.shape
+    assert np.abs(big_heatmaps[:-1] - heatmaps[:-1]).mean() < 0.05  # the same people
+    for person in poses[(poses[..., 2] > 0.3).sum(axis=1) >= 8]:
+        seen = person[:, 2] > 0.3
+        nearest = min(big_poses, key=lambda other: np.abs(other[seen, :2] - person[seen, :2]).sum())
+        both = seen & (nearest[:, 2] > 0)
+        assert np.median(np.linalg.norm(nearest[both, :2] - person[both, :2], axis=1)) < 1.0

@@ -33,14 +33,21 @@ FIRST_FRAME = {
          "current frame's features and PAFs as the previous ones (no motion).",
     "II": "all-zero state marks a first frame (state_started = 0): the graph runs the "
           "pretrained shallow stage 1 on the frame and feeds its PAFs and heatmaps to the "
-          "recurrent stage as if they came from a previous frame. An ONNX If holds stage 1, so "
-          "later frames do not compute it.",
+          "recurrent stage as if they came from a previous frame; in Image Mode "
+          "(image_mode_iterations k > 1) the recurrent stage refines the frame k times in all, "
+          "so that a still or a video's first frame is not stage-1 quality. An ONNX If holds "
+          "stage 1 and the first k - 1 iterations, so later frames do not compute them.",
+    "III": "all-zero state marks a first frame (state_started = 0): the graph runs the "
+           "pretrained shallow stage 1 on the frame and feeds its PAFs and heatmaps to the "
+           "recurrent block as if they came from a previous frame. An ONNX If holds stage 1, "
+           "so later frames do not compute it.",
 }
-FIRST_FRAME["III"] = FIRST_FRAME["II"]
 
 
-def build_step(model_type, topology, skeleton="COCO-18", graph_path=None):
-    step = StafStep(model_type, topology, SKELETONS[skeleton], recurrent_stage=RECURRENT_STAGE)
+def build_step(model_type, topology, skeleton="COCO-18", graph_path=None,
+               image_mode_iterations=1):
+    step = StafStep(model_type, topology, SKELETONS[skeleton], recurrent_stage=RECURRENT_STAGE,
+                    image_mode_iterations=image_mode_iterations)
     if graph_path is not None:
         load_pretrained(step, graph_path)
     return step.eval()
@@ -64,7 +71,8 @@ def step_from_graph(path):
     skeleton = next(name for name, value in SKELETONS.items()
                     if value["keypoints"] == card["skeleton"]["keypoints"])
     step = StafStep(card["model_type"], card["topology"], SKELETONS[skeleton],
-                    recurrent_stage=card["recurrent_stage"] or RECURRENT_STAGE)
+                    recurrent_stage=card["recurrent_stage"] or RECURRENT_STAGE,
+                    image_mode_iterations=card.get("image_mode_iterations", 1))
     stored, conv_bias = {}, {}
     graphs = [model.graph]
     while graphs:  # If branches hold the first-frame path's weights
@@ -132,6 +140,7 @@ def model_card(step, weights_sha256=None, training=None):
         "state": state_spec(step),
         "first_frame": FIRST_FRAME[step.model_type],
         "recurrent_stage": None if step.model_type == "I" else step.recurrent_stage,
+        "image_mode_iterations": step.image_mode_iterations,
         "parameters": sum(p.numel() for p in step.parameters()),
         "weights": dict(WEIGHTS_PROVENANCE, sha256=weights_sha256),
         "training": training or {

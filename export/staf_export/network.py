@@ -164,13 +164,16 @@ class TafBlock(nn.Module):
 class StafStep(nn.Module):
     """One recurrent step of Model I, II or III, with explicit state in and out."""
 
-    def __init__(self, model_type, topology, skeleton, recurrent_stage=6):
+    def __init__(self, model_type, topology, skeleton, recurrent_stage=6,
+                 image_mode_iterations=1):
         super().__init__()
         if model_type not in MODEL_TYPES:
             raise ValueError(f"unknown model type {model_type!r}; expected one of {MODEL_TYPES}")
         self.model_type, self.topology, self.skeleton = model_type, topology, skeleton
         self.links = taf_links(skeleton, topology)
         self.recurrent_stage = recurrent_stage
+        # Image Mode (Model II): a first frame runs the recurrent stage this many times.
+        self.image_mode_iterations = image_mode_iterations if model_type == "II" else 1
         self.paf_channels = 2 * len(skeleton["limbs"])
         self.heatmap_channels = len(skeleton["keypoints"]) + 1
         self.taf_channels = 2 * len(self.links)
@@ -238,9 +241,9 @@ class StafStep(nn.Module):
             # First frame: the shallow stage 1 stands in for the previous frame's output.
             # Selected with Where (torch.cond does not export with dynamic sizes); the
             # exporter turns the Where into an If so that later frames skip stage 1.
-            stage = self.stages[0]
-            prev_pafs = torch.where(first, stage.paf(features), previous["pafs"])
-            prev_heatmaps = torch.where(first, stage.heatmap(features), previous["heatmaps"])
+            first_pafs, first_heatmaps = self.first_frame_fields(features)
+            prev_pafs = torch.where(first, first_pafs, previous["pafs"])
+            prev_heatmaps = torch.where(first, first_heatmaps, previous["heatmaps"])
             if self.model_type == "II":
                 pafs, heatmaps = self.recurrent(features, prev_pafs, prev_heatmaps)
                 tafs = self.taf(pafs, self.taf_shares(prev_memory["taf_memory"], features,
@@ -259,6 +262,15 @@ class StafStep(nn.Module):
                 heatmaps = self.stages[1].heatmap(torch.cat([pafs, prev_heatmaps, features], 1))
                 next_state = [memory["taf_memory"], pafs, memory["paf_memory"], heatmaps, tafs]
         return (heatmaps, pafs, tafs, *next_state, torch.ones_like(started))
+
+    def first_frame_fields(self, features):
+        """What a first frame feeds the recurrent stage as "previous" fields: stage 1's, then
+        (Image Mode) refined by all but the last of the recurrent stage's iterations on it."""
+        stage = self.stages[0]
+        pafs, heatmaps = stage.paf(features), stage.heatmap(features)
+        for _ in range(self.image_mode_iterations - 1):
+            pafs, heatmaps = self.recurrent(features, pafs, heatmaps)
+        return pafs, heatmaps
 
     def taf_shares(self, prev_memory, features, prev_pafs, pafs, prev_tafs):
         """The TAF residual's first-layer shares of its input (V^{t-1}, V^t, L^{t-1}, L^t,

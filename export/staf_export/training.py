@@ -1,23 +1,34 @@
-"""Video Mode training of the temporal half: TAF blocks, Model II's recurrent stage, Model III.
+"""Training of Model II: its recurrent stage in Image and Video Mode, then its TAF block.
 
 No registry carries human keypoint annotations, so labels come from the product itself: Model I
-(the pretrained six-stage PAF network) labels real footage. Its six-stage heatmaps and PAFs are
-the distillation targets for the spatial outputs, and its decoded poses, with identities, give
+(the pretrained six-stage PAF network), the teacher, labels real footage. Its six-stage heatmaps
+and PAFs are the distillation targets for the spatial outputs (optionally computed at a larger
+input scale and resampled to the student's grid), and its decoded poses, with identities, give
 the TAF targets rendered with the paper's Omega.
 
-Sequences of T frames come in two kinds:
-- real consecutive frames of a video, 1 to 4 frames apart (skip-frame augmentation), identities
-  from conservative frame-to-frame matching; a person without a sure match is masked out;
-- the paper's Video Mode augmentation: one frame moved along a smooth random similarity
-  transform (scale 0.7-1.3, rotation -20..30 degrees, translation up to 50 px), whose labels
-  move with it, so identities are exact.
+Every frame of the training footage is labelled once (`Footage`); training samples windows of
+it, as the paper's phases do:
+- Image Mode: one frame, the shared-weight recurrent stage applied k times from stage 1's
+  fields, each iteration supervised;
+- Video Mode: T frames 1 to 1 + max_skip apart in one random crop, unrolled from a first frame
+  in Image Mode, with truncated back-propagation through the recurrent state. Identities come
+  from conservative frame-to-frame matching; a person without a sure match is masked out of the
+  TAF loss. Moved stills and frames (the paper's Video Mode augmentation: a smooth random
+  similarity transform; labels move with it) have exact identities.
+- Recovery: at random frames the incoming state is zeroed, blurred, shifted or has a person's
+  region erased, and the targets stay the teacher's, so that the state cannot lock a person
+  out.
 
-The backbone is frozen, so its features are computed once per frame and cached in memory.
+Model II trains in two phases, as in the paper: first the recurrent PAF and heatmap stage, then,
+with that locked, the TAF block on the student's own fields. The backbone, stage 1 and the
+first layer's depthwise filters of each trained branch stay as they were (pretrained, or the
+TAF block's initial ones), so the backbone features' share of those layers is a fixed filtering
+computed without gradients (`FeatureShares`), which makes a training step several times cheaper.
 """
 
-import math
+import pickle
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import cv2
 import numpy as np
@@ -26,21 +37,33 @@ import torch.nn.functional as F
 
 from staf_deploy.field_rendering import render_tafs
 from staf_deploy.poses import Decoder, DecoderOptions
-from .network import STRIDE
+from .network import FEATURE_CHANNELS, STRIDE
 
 
 @dataclass
 class TrainingConfig:
     model_type: str = "II"
     topology: str = "B"
-    steps: int = 600
-    sequence_length: int = 4
-    learning_rate: float = 1e-4  # the paper's Video Mode rate is 4e-5 over 300k steps; ours are few
-    betas: tuple = (0.9, 0.999)
-    weight_decay: float = 5e-4
     seed: int = 0
-    real_sequences: int = 160  # per video
-    synthetic_sequences: int = 8  # per still or video frame chosen for augmentation
+    spatial_steps: int = 3000  # phase 1: the recurrent stage (Model II); 0 for Model I
+    taf_steps: int = 600  # phase 2: the TAF block on the student's own fields
+    sequence_length: int = 8
+    bptt_length: int = 8  # truncated back-propagation: the state is detached every this many frames
+    learning_rate: float = 2e-4  # the paper's Video Mode rate is 4e-5 over 300k steps; ours are few
+    betas: tuple = (0.9, 0.999)
+    # No weight decay: Adam normalises its gradient, and next to these tiny distillation
+    # gradients it shrank the pretrained weights steadily (the first layer's by half in 1,000
+    # steps at 5e-4), which cost more than all the training gained.
+    weight_decay: float = 0.0
+    image_mode_share: float = 0.25  # of the phase 1 samples: one frame, refined k times
+    image_mode_training_iterations: int = 5
+    image_mode_iterations: int = 3  # k of a first frame at inference (the card's)
+    recovery_probability: float = 0.3  # of a window: one frame's incoming state corrupted
+    teacher_scale: float = 1.0  # the teacher sees the frame this much larger
+    crop_cells: tuple = (32, 40)  # a window's crop of the grid, (rows, columns)
+    moved_frames: int = 8  # frames of a Video Mode augmentation sequence
+    moved_per_still: int = 8  # such sequences per still
+    moved_per_video: int = 6  # and per training video, from random frames
     max_skip: int = 3
     taf_width: float = 1.0  # grid cells: the PAF's half-width at stride 8
     label_threshold: float = 0.2  # keypoint confidence a label needs
@@ -51,33 +74,20 @@ class TrainingConfig:
     rotation_range: tuple = (-20.0, 30.0)
     max_translation: float = 50.0
 
+    def labelling(self):
+        """The fields that decide the labels (a labelled-footage cache is valid for these)."""
+        keys = ("seed", "moved_frames", "teacher_scale", "moved_per_still", "moved_per_video",
+                "label_threshold", "label_min_keypoints", "scale_range", "rotation_range",
+                "max_translation")
+        return {key: describe(self)[key] for key in keys}
 
-@dataclass
-class Clip:
-    """One training sequence at grid resolution (float16 to halve the cache)."""
-    source: str
-    features: np.ndarray  # (T, 864, h, w)
-    pafs: np.ndarray  # (T, 2*limbs, h, w) Model I's stage-6 PAFs: the target
-    heatmaps: np.ndarray  # (T, K+1, h, w) Model I's stage-6 heatmaps: the target
-    tracks: np.ndarray  # (T, N, K, 3) labelled poses, person n the same in every frame
-    taf_mask: np.ndarray  # (T, 1, h, w) 0 where a label is unsure
-    rendered: dict = field(default_factory=dict, repr=False)  # TAF targets by topology
 
-    def taf_targets(self, links, width):
-        """(T, 2*links, h, w): the paper's Omega from each person at t-1 to itself at t (the
-        first frame links each person to itself: no motion)."""
-        key = (tuple(map(tuple, links)), width)
-        if key not in self.rendered:
-            grid = self.features.shape[2:]
-            self.rendered[key] = np.stack([
-                render_tafs(self.tracks[max(t - 1, 0)], self.tracks[t], links, grid, width)
-                for t in range(len(self.tracks))])
-        return self.rendered[key]
-
+# -- labels ---------------------------------------------------------------------------------
 
 @dataclass
 class Labeller:
-    """Model I's spatial stages: features, six-stage fields and decoded poses of a frame."""
+    """Model I's spatial stages: a frame's features at the student's scale, the teacher's fields
+    on the student's grid and the teacher's decoded poses in grid coordinates."""
     model_one: torch.nn.Module
     config: TrainingConfig
     options: DecoderOptions = field(default_factory=DecoderOptions)
@@ -87,12 +97,29 @@ class Labeller:
 
     @torch.no_grad()
     def __call__(self, frame_bgr):
+        """frame_bgr: H x W x 3 with H, W multiples of the stride."""
+        features = self.backbone(frame_bgr)
+        scale = self.config.teacher_scale
+        if scale == 1.0:
+            pafs, heatmaps = self.model_one.multi_stage(features)
+            heatmaps, pafs = heatmaps[0].numpy(), pafs[0].numpy()
+            keypoints, _ = self.decoder(heatmaps, pafs)
+            return features[0].numpy(), pafs, heatmaps, keypoints
+        height, width = frame_bgr.shape[:2]
+        size = (round(width * scale / STRIDE) * STRIDE, round(height * scale / STRIDE) * STRIDE)
+        large = cv2.resize(frame_bgr, size, interpolation=cv2.INTER_CUBIC)
+        pafs, heatmaps = self.model_one.multi_stage(self.backbone(large))
+        heatmaps, pafs = heatmaps[0].numpy(), pafs[0].numpy()
+        keypoints, _ = self.decoder(heatmaps, pafs)
+        grid = features.shape[2:]
+        factor = np.array([grid[1] / heatmaps.shape[2], grid[0] / heatmaps.shape[1]])
+        keypoints[..., :2] = (keypoints[..., :2] + 0.5) * factor - 0.5
+        return (features[0].numpy(), resample_fields(pafs, grid),
+                resample_fields(heatmaps, grid), keypoints)
+
+    def backbone(self, frame_bgr):
         image = torch.from_numpy(np.ascontiguousarray(frame_bgr[None]))
-        features = self.model_one.backbone(image.permute(0, 3, 1, 2).float().contiguous())
-        pafs, heatmaps = self.model_one.multi_stage(features)
-        heatmaps_np, pafs_np = heatmaps[0].numpy(), pafs[0].numpy()
-        keypoints, _ = self.decoder(heatmaps_np, pafs_np)
-        return features[0].numpy(), pafs_np, heatmaps_np, keypoints
+        return self.model_one.backbone(image.permute(0, 3, 1, 2).float().contiguous())
 
     def sure_poses(self, keypoints):
         """Keypoints confident enough to be labels, people with enough of them; and the rest."""
@@ -102,11 +129,91 @@ class Labeller:
         return poses[sure], keypoints[~sure]
 
 
+def resample_fields(fields, grid):
+    """(C, h', w') -> (C, h, w) by area averaging, as multi-scale fields are combined."""
+    resized = F.interpolate(torch.from_numpy(fields)[None], size=tuple(grid), mode="area")
+    return resized[0].numpy()
+
+
+@dataclass
+class Footage:
+    """Every frame of one labelled source at grid resolution (float16 to halve the memory).
+
+    `tracks` is set where identities are exact (moved stills): (T, N, K, 3), person n the same
+    in every frame; otherwise identities come from matching `sure` poses frame to frame."""
+    source: str
+    features: np.ndarray  # (T, 864, h, w)
+    pafs: np.ndarray  # (T, 2*limbs, h, w): the teacher's
+    heatmaps: np.ndarray  # (T, K+1, h, w): the teacher's
+    sure: list  # per frame (N, K, 3) poses good enough to be labels
+    unsure: list  # per frame (M, K, 3) people left out of the TAF loss
+    tracks: np.ndarray = None
+
+
 def pad_to_stride(frame):
     height, width = frame.shape[:2]
     padded = np.zeros((-(-height // STRIDE) * STRIDE, -(-width // STRIDE) * STRIDE, 3), np.uint8)
     padded[:height, :width] = frame
     return padded
+
+
+def label_frames(source, frames, labeller, tracks=None, unsure_tracks=None):
+    """Footage of consecutive frames; `tracks` (T, N, K, 3) and `unsure_tracks` (per frame
+    poses) replace the teacher's own poses where the identities are known."""
+    labelled, sure, unsure = [], [], []
+    for frame in frames:
+        features, pafs, heatmaps, keypoints = labeller(pad_to_stride(frame))
+        labelled.append((features, pafs, heatmaps))
+        good, bad = labeller.sure_poses(keypoints)
+        sure.append(good)
+        unsure.append(bad)
+    if tracks is not None:
+        sure, unsure = list(tracks), [np.asarray(u, np.float32) for u in unsure_tracks]
+    stack = lambda index: np.stack([frame[index] for frame in labelled]).astype(np.float16)
+    return Footage(source, stack(0), stack(1), stack(2), sure, unsure, tracks)
+
+
+def moved_footage(source, image, labeller, config, rng):
+    """The paper's Video Mode augmentation of one frame: exact identities."""
+    image = pad_to_stride(image)
+    _, _, _, keypoints = labeller(image)
+    sure, unsure = labeller.sure_poses(keypoints)
+    grid = (image.shape[0] // STRIDE, image.shape[1] // STRIDE)
+    frames, tracks, masked = [], [], []
+    for matrix in similarity_path(rng, config.moved_frames, image.shape[:2], config):
+        frames.append(cv2.warpAffine(image, matrix, (image.shape[1], image.shape[0]),
+                                     flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT))
+        tracks.append(move_poses(sure, matrix, grid))
+        masked.append(move_poses(unsure, matrix, grid))
+    return label_frames(source, frames, labeller, np.stack(tracks), masked)
+
+
+def similarity_path(rng, length, image_size, config):
+    """2x3 affine matrices moving smoothly from the identity to a random similarity."""
+    height, width = image_size
+    scale = rng.uniform(*config.scale_range)
+    angle = rng.uniform(*config.rotation_range)
+    shift = rng.uniform(-config.max_translation, config.max_translation, size=2)
+    matrices = []
+    for t in range(length):
+        a = t / max(length - 1, 1)
+        matrix = cv2.getRotationMatrix2D((width / 2, height / 2), a * angle, 1 + a * (scale - 1))
+        matrix[:, 2] += a * shift
+        matrices.append(matrix)
+    return matrices
+
+
+def move_poses(poses, matrix, grid):
+    """Poses in grid coordinates through an affine map of image pixels; off-grid -> absent."""
+    moved = np.array(poses, np.float32).reshape(-1, *np.shape(poses)[1:])
+    pixels = (moved[..., :2] + 0.5) * STRIDE - 0.5
+    pixels = pixels @ matrix[:, :2].T + matrix[:, 2]
+    absent = moved[..., 2] <= 0
+    moved[..., :2] = (pixels + 0.5) / STRIDE - 0.5
+    inside = (moved[..., 0] >= 0) & (moved[..., 0] <= grid[1] - 1) & \
+             (moved[..., 1] >= 0) & (moved[..., 1] <= grid[0] - 1)
+    moved[~inside | absent] = 0
+    return moved
 
 
 def match_people(previous, current, max_distance):
@@ -133,6 +240,29 @@ def match_people(previous, current, max_distance):
     return matches
 
 
+def chain_identities(sure, unsure, max_distance):
+    """(T, N, K, 3) tracks of the people matched surely through every frame, and per frame the
+    poses to mask: the unsure ones and every sure one that did not chain."""
+    unsure = [list(people) for people in unsure]
+    chains = [[i] for i in range(len(sure[0]))]
+    for t in range(1, len(sure)):
+        by_previous = {j: i for i, j in match_people(sure[t - 1], sure[t], max_distance).items()}
+        kept = []
+        for chain in chains:
+            if chain[-1] in by_previous:
+                kept.append(chain + [by_previous[chain[-1]]])
+            else:
+                unsure[t - 1].append(sure[t - 1][chain[-1]])
+        chained = {chain[-1] for chain in kept}
+        unsure[t] += [sure[t][i] for i in range(len(sure[t])) if i not in chained]
+        chains = kept
+    tracks = np.zeros((len(sure), len(chains), *sure[0].shape[1:]), np.float32)
+    for n, chain in enumerate(chains):
+        for t, index in enumerate(chain):
+            tracks[t, n] = sure[t][index]
+    return tracks, unsure
+
+
 def box_mask(mask, people, margin):
     for person in people:
         found = person[person[:, 2] > 0]
@@ -143,234 +273,389 @@ def box_mask(mask, people, margin):
         mask[max(y0, 0):max(y1 + 1, 0), max(x0, 0):max(x1 + 1, 0)] = 0
 
 
-def make_clip(source, labelled, tracks, unsure, config):
-    """labelled: per frame (features, pafs, heatmaps); tracks: per frame (N, K, 3) poses with
-    person n the same in every frame (zeros where absent); unsure: per frame people to mask."""
-    grid = labelled[0][0].shape[1:]
-    masks = []
-    for people in unsure:
-        mask = np.ones(grid, np.float32)
-        box_mask(mask, people, config.mask_margin)
-        masks.append(mask[None])
-    stack = lambda index: np.stack([frame[index] for frame in labelled]).astype(np.float16)
-    return Clip(source, stack(0), stack(1), stack(2), np.stack(tracks),
-                np.stack(masks).astype(np.float16))
+@dataclass
+class Window:
+    """One training sample: frames of a footage, cropped, with everything the losses need."""
+    features: torch.Tensor  # (T, 864, h, w) float32
+    pafs: torch.Tensor
+    heatmaps: torch.Tensor
+    tracks: np.ndarray  # (T, N, K, 3) in the crop's grid coordinates
+    taf_mask: torch.Tensor  # (T, 1, h, w)
+
+    def taf_targets(self, links, width):
+        """(T, 2*links, h, w): the paper's Omega from each person at t-1 to itself at t (the
+        first frame links each person to itself: no motion)."""
+        grid = tuple(self.features.shape[2:])
+        return torch.from_numpy(np.stack([
+            render_tafs(self.tracks[max(t - 1, 0)], self.tracks[t], links, grid, width)
+            for t in range(len(self.tracks))]))
 
 
-def real_clip(source, frames, labeller, config):
-    """Consecutive video frames; identities by conservative matching, the rest masked."""
-    labelled, sure, unsure = [], [], []
-    for frame in frames:
-        features, pafs, heatmaps, keypoints = labeller(pad_to_stride(frame))
-        labelled.append((features, pafs, heatmaps))
-        good, bad = labeller.sure_poses(keypoints)
-        sure.append(good)
-        unsure.append(list(bad))
-    num_keypoints = sure[0].shape[1] if len(sure[0]) else len(labeller.model_one.skeleton["keypoints"])
-    # Chain identities through the sequence; people without a sure match are masked.
-    chains = [[i] for i in range(len(sure[0]))]
-    for t in range(1, len(frames)):
-        matches = match_people(sure[t - 1], sure[t], config.match_distance)
-        by_previous = {j: i for i, j in matches.items()}
-        kept = []
-        for chain in chains:
-            if chain[-1] in by_previous:
-                kept.append(chain + [by_previous[chain[-1]]])
-            else:
-                unsure[t - 1].append(sure[t - 1][chain[-1]])
-        chained = {chain[-1] for chain in kept}
-        unsure[t] += [sure[t][i] for i in range(len(sure[t])) if i not in chained]
-        chains = kept
-    tracks = [np.zeros((len(chains), num_keypoints, 3), np.float32) for _ in frames]
-    for n, chain in enumerate(chains):
-        for t, index in enumerate(chain):
-            tracks[t][n] = sure[t][index]
-    return make_clip(source, labelled, tracks, unsure, config)
+def make_window(footage, frames, crop, config):
+    """The frames (indices) of a footage in a crop (row, column, rows, columns) of its grid."""
+    y, x, rows, columns = crop
+    if footage.tracks is not None:
+        tracks, unsure = footage.tracks[frames], [footage.unsure[t] for t in frames]
+    else:
+        tracks, unsure = chain_identities([footage.sure[t] for t in frames],
+                                          [footage.unsure[t] for t in frames],
+                                          config.match_distance)
+    masks = np.ones((len(frames), 1, *footage.features.shape[2:]), np.float32)
+    for mask, people in zip(masks, unsure):
+        box_mask(mask[0], people, config.mask_margin)
+    tracks = move_poses(tracks.reshape(-1, *tracks.shape[2:]),
+                        np.array([[1.0, 0, -x * STRIDE], [0, 1.0, -y * STRIDE]]),
+                        (rows, columns)).reshape(tracks.shape)
+    region = (slice(None), slice(None), slice(y, y + rows), slice(x, x + columns))
+    tensor = lambda array: torch.from_numpy(array[frames][region].astype(np.float32))
+    return Window(tensor(footage.features), tensor(footage.pafs), tensor(footage.heatmaps),
+                  tracks, torch.from_numpy(masks[region]))
 
 
-def similarity_path(rng, length, image_size, config):
-    """2x3 affine matrices moving smoothly from the identity to a random similarity."""
-    height, width = image_size
-    scale = rng.uniform(*config.scale_range)
-    angle = rng.uniform(*config.rotation_range)
-    shift = rng.uniform(-config.max_translation, config.max_translation, size=2)
-    matrices = []
-    for t in range(length):
-        a = t / max(length - 1, 1)
-        matrix = cv2.getRotationMatrix2D((width / 2, height / 2), a * angle, 1 + a * (scale - 1))
-        matrix[:, 2] += a * shift
-        matrices.append(matrix)
-    return matrices
+def sample_window(footage, length, config, rng):
+    """`length` frames 1 + skip apart (skip 0..max_skip) in a random crop; a moved still's
+    frames in order."""
+    count = len(footage.features)
+    if length == 1:
+        frames = [int(rng.integers(count))]
+    elif footage.tracks is not None:
+        frames = list(range(min(length, count)))
+    else:
+        step = 1 + int(rng.integers(0, config.max_skip + 1))
+        step = min(step, max((count - 1) // max(length - 1, 1), 1))
+        start = int(rng.integers(0, count - step * (length - 1)))
+        frames = list(range(start, start + step * length, step))
+    height, width = footage.features.shape[2:]
+    rows, columns = min(config.crop_cells[0], height), min(config.crop_cells[1], width)
+    y, x = int(rng.integers(0, height - rows + 1)), int(rng.integers(0, width - columns + 1))
+    return make_window(footage, frames, (y, x, rows, columns), config)
 
 
-def move_poses(poses, matrix, grid):
-    """Poses in grid coordinates through an affine map of image pixels; off-grid -> absent."""
-    moved = poses.copy()
-    pixels = (poses[..., :2] + 0.5) * STRIDE - 0.5
-    pixels = pixels @ matrix[:, :2].T + matrix[:, 2]
-    moved[..., :2] = (pixels + 0.5) / STRIDE - 0.5
-    inside = (moved[..., 0] >= 0) & (moved[..., 0] <= grid[1] - 1) & \
-             (moved[..., 1] >= 0) & (moved[..., 1] <= grid[0] - 1)
-    moved[~inside | (poses[..., 2] <= 0)] = 0
-    return moved
-
-
-def synthetic_clip(source, image, labeller, config, rng):
-    """The paper's Video Mode augmentation of one frame: exact identities."""
-    image = pad_to_stride(image)
-    _, _, _, keypoints = labeller(image)
-    sure, unsure = labeller.sure_poses(keypoints)
-    grid = (image.shape[0] // STRIDE, image.shape[1] // STRIDE)
-    labelled, tracks, masked = [], [], []
-    for matrix in similarity_path(rng, config.sequence_length, image.shape[:2], config):
-        frame = cv2.warpAffine(image, matrix, (image.shape[1], image.shape[0]),
-                               flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-        features, pafs, heatmaps, _ = labeller(frame)
-        labelled.append((features, pafs, heatmaps))
-        tracks.append(move_poses(sure, matrix, grid))
-        masked.append([move_poses(p[None], matrix, grid)[0] for p in unsure])
-    return make_clip(source, labelled, tracks, masked, config)
-
-
-def clip_windows(video_frames, length, max_skip, count, rng, crop):
-    """`count` random cropped windows of `length` frames, 1 + skip apart (skip 0..max_skip)."""
-    windows = []
-    for _ in range(count):
-        step = 1 + int(rng.integers(0, max_skip + 1))
-        start = int(rng.integers(0, len(video_frames) - step * (length - 1)))
-        frames = video_frames[start:start + step * length:step]
-        windows.append((f"frames {start}:{start + step * length}:{step}",
-                        crop_sequence(frames, crop, rng)))
-    return windows
-
-
-def crop_sequence(frames, size, rng):
-    """The same random (height, width) window of every frame."""
-    height, width = frames[0].shape[:2]
-    crop_h, crop_w = min(size[0], height), min(size[1], width)
-    y = int(rng.integers(0, height - crop_h + 1))
-    x = int(rng.integers(0, width - crop_w + 1))
-    return [frame[y:y + crop_h, x:x + crop_w] for frame in frames]
-
-
-# Training footage: (file in the data folder, scale, crop). cam02.mp4 is held out.
-TRAINING_VIDEOS = [("vtest.avi", 1.0, (256, 320)), ("cam01.mp4", 0.25, (288, 272))]
+# Training footage: (file, scale, first frame, frames); the files are looked up in the data
+# folders. Held out, never trained on: cam02.mp4 and the whole single-person Pose2Sim scene.
+TRAINING_VIDEOS = [("vtest.avi", 1.0, 0, 300),
+                   ("cam01.mp4", 0.2, 0, 100), ("cam01.mp4", 0.3, 0, 100),
+                   ("multiperson_cam03.mp4", 0.2, 0, 100), ("multiperson_cam03.mp4", 0.3, 0, 100),
+                   ("multiperson_cam04.mp4", 0.25, 0, 100)]
 TRAINING_STILLS = [("basketball1.png", 0.8), ("basketball2.png", 0.8), ("messi5.jpg", 1.0),
                    ("astronaut.png", 0.6), ("grace_hopper.jpg", 0.5), ("person.jpg", 0.8),
                    ("kite.jpg", 0.4)]
-HELD_OUT = ["cam02.mp4"]
+HELD_OUT = [("cam02.mp4", 0.2, 0, 100), ("singleperson_cam01.mp4", 0.2, 0, 100)]
 
 
-def read_video(path, scale):
+def find_file(folders, name):
+    for folder in folders:
+        if (folder / name).is_file():
+            return folder / name
+    raise FileNotFoundError(f"{name} is in none of {', '.join(map(str, folders))} "
+                            "(bench/fetch_footage.py fetches the Pose2Sim clips)")
+
+
+def read_video(path, scale, start=0, count=None):
     capture = cv2.VideoCapture(str(path))
+    capture.set(cv2.CAP_PROP_POS_FRAMES, start)
     frames = []
-    while True:
+    while count is None or len(frames) < count:
         ok, frame = capture.read()
         if not ok:
-            return frames
+            break
         if scale != 1.0:
             frame = cv2.resize(frame, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
         frames.append(frame)
+    return frames
 
 
-def build_dataset(data_dir, labeller, config, log=print):
-    """Real and synthetic training clips from the training footage, labelled by Model I."""
+def build_dataset(folders, labeller, config, videos=TRAINING_VIDEOS, stills=TRAINING_STILLS,
+                  log=print):
+    """Labelled footage: every frame of the training videos, and moved stills and frames."""
     rng = np.random.default_rng(config.seed)
-    clips, started = [], time.perf_counter()
-    for name, scale, crop in TRAINING_VIDEOS:
-        frames = read_video(data_dir / name, scale)
-        for where, window in clip_windows(frames, config.sequence_length, config.max_skip,
-                                          config.real_sequences, rng, crop):
-            clips.append(real_clip(f"{name} {where}", window, labeller, config))
-        for _ in range(config.synthetic_sequences * 4):
+    footage, started = [], time.perf_counter()
+    for name, scale, start, count in videos:
+        frames = read_video(find_file(folders, name), scale, start, count)
+        footage.append(label_frames(f"{name} x{scale} frames {start}-{start + len(frames) - 1}",
+                                    frames, labeller))
+        for _ in range(config.moved_per_video):
             index = int(rng.integers(len(frames)))
-            image = crop_sequence([frames[index]], crop, rng)[0]
-            clips.append(synthetic_clip(f"{name} frame {index} moved", image, labeller, config,
-                                        rng))
-        log(f"{name}: {len(clips)} clips so far ({time.perf_counter() - started:.0f} s)")
-    for name, scale in TRAINING_STILLS:
-        image = cv2.imread(str(data_dir / name))
+            footage.append(moved_footage(f"{name} x{scale} frame {index} moved", frames[index],
+                                         labeller, config, rng))
+        log(f"{name} x{scale}: {len(footage)} labelled sources "
+            f"({time.perf_counter() - started:.0f} s)")
+    for name, scale in stills:
+        image = cv2.imread(str(find_file(folders, name)))
         image = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-        for _ in range(config.synthetic_sequences):
-            clips.append(synthetic_clip(f"{name} moved", image, labeller, config, rng))
-    log(f"{len(clips)} clips of {config.sequence_length} frames "
+        for _ in range(config.moved_per_still):
+            footage.append(moved_footage(f"{name} moved", image, labeller, config, rng))
+    log(f"{len(footage)} labelled sources, {sum(len(f.features) for f in footage)} frames "
         f"({time.perf_counter() - started:.0f} s)")
-    return clips
+    return footage
+
+
+# -- the student's forward pass in training ---------------------------------------------------
+
+class FeatureShares:
+    """The backbone features' share of a branch's first layer, whose depthwise filters over the
+    features are frozen: that filtering is computed once, without gradients; only the
+    pointwise weights (trained) act on it."""
+
+    def __init__(self, branch, features, start):
+        layer = branch.layers[0]
+        with torch.no_grad():
+            kernel = layer.depthwise.kernel_size[0]
+            self.filtered = F.conv2d(features, layer.depthwise.weight[start:start + FEATURE_CHANNELS],
+                                     None, 1, kernel // 2, groups=FEATURE_CHANNELS)
+        self.layer, self.start = layer, start
+
+    def share(self, bias):
+        weight = self.layer.pointwise.weight[:, self.start:self.start + FEATURE_CHANNELS]
+        return F.conv2d(self.filtered, weight, self.layer.pointwise.bias if bias else None)
+
+
+class StudentFrames:
+    """Model II's recurrent stage and TAF block on cached features, the same functions as the
+    exported step (tested against StafStep), at a fraction of the cost."""
+
+    def __init__(self, step, features):
+        self.step, self.features = step, features  # (1, 864, h, w)
+        stage, fields = step.stages[1], step.paf_channels + step.heatmap_channels
+        self.paf_share = FeatureShares(stage.paf, features, fields)
+        self.heatmap_share = FeatureShares(stage.heatmap, features, fields)
+        self.taf_current = FeatureShares(step.taf.residual, features, FEATURE_CHANNELS)
+        self._taf_memory = None
+
+    def first_frame_fields(self):
+        with torch.no_grad():
+            stage = self.step.stages[0]
+            return stage.paf(self.features), stage.heatmap(self.features)
+
+    def recurrent(self, prev_pafs, prev_heatmaps):
+        stage = self.step.stages[1]
+        pafs = stage.paf.from_shares(
+            [stage.paf.share(torch.cat([prev_pafs, prev_heatmaps], 1), 0),
+             self.paf_share.share(bias=True)])
+        heatmaps = stage.heatmap.from_shares(
+            [stage.heatmap.share(torch.cat([pafs, prev_heatmaps], 1), 0),
+             self.heatmap_share.share(bias=True)])
+        return pafs, heatmaps
+
+    def taf_memory(self):
+        """This frame's features as the next frame's V^{t-1}: their share of the TAF block."""
+        if self._taf_memory is None:
+            self._taf_memory = FeatureShares(self.step.taf.residual, self.features, 0)
+        return self._taf_memory.share(bias=False)
+
+    def tafs(self, prev_memory, prev_pafs, pafs, prev_tafs):
+        branch = self.step.taf.residual
+        start = 2 * FEATURE_CHANNELS
+        shares = [prev_memory, self.taf_current.share(bias=True),
+                  branch.share(torch.cat([prev_pafs, pafs, prev_tafs], 1), start)]
+        return self.step.taf(pafs, shares)
+
+
+def corrupt_state(pafs, heatmaps, tracks, rng):
+    """One of the ways a state can lose people: zeroed, blurred, shifted or a person erased."""
+    kind = ("zeroed", "blurred", "shifted", "erased")[int(rng.integers(4))]
+    if kind == "zeroed":
+        return torch.zeros_like(pafs), torch.zeros_like(heatmaps), kind
+    if kind == "blurred":
+        blur = lambda x: F.avg_pool2d(x, 5, 1, 2, count_include_pad=False)
+        return blur(pafs), blur(heatmaps), kind
+    if kind == "shifted":
+        shift = tuple(int(s) for s in rng.integers(-3, 4, size=2))
+        return torch.roll(pafs, shift, (2, 3)), torch.roll(heatmaps, shift, (2, 3)), kind
+    mask = torch.ones(1, 1, *pafs.shape[2:])
+    present = [person for person in tracks if (person[:, 2] > 0).any()]
+    if present:
+        person = present[int(rng.integers(len(present)))]
+        erased = np.ones(pafs.shape[2:], np.float32)
+        box_mask(erased, [person], 2)
+        mask = torch.from_numpy(erased)[None, None]
+    return pafs * mask, heatmaps * mask, kind
+
+
+def spatial_loss(step, window, first_iterations, recovery_probability, bptt_length, rng):
+    """Phase 1: L2 of every recurrent-stage output to the teacher's PAFs and heatmaps, averaged
+    over outputs. The first frame runs `first_iterations` times (Image Mode); each later frame
+    once, on the previous frame's output, corrupted at one random frame with the given
+    probability."""
+    corrupted_at = -1
+    if len(window.features) > 1 and rng.random() < recovery_probability:
+        corrupted_at = int(rng.integers(1, len(window.features)))
+    total, outputs = torch.zeros(()), 0
+    for t in range(len(window.features)):
+        frame = StudentFrames(step, window.features[t:t + 1])
+        if t == 0:
+            pafs, heatmaps = frame.first_frame_fields()
+        if t == corrupted_at:
+            pafs, heatmaps, _ = corrupt_state(pafs, heatmaps, window.tracks[t - 1], rng)
+        if t > 0 and t % bptt_length == 0:
+            pafs, heatmaps = pafs.detach(), heatmaps.detach()
+        for _ in range(first_iterations if t == 0 else 1):
+            pafs, heatmaps = frame.recurrent(pafs, heatmaps)
+            total = total + F.mse_loss(pafs, window.pafs[t:t + 1]) \
+                + F.mse_loss(heatmaps, window.heatmaps[t:t + 1])
+            outputs += 1
+    return total / outputs
+
+
+def taf_loss(step, window, first_iterations, taf_width, bptt_length):
+    """Phase 2: L2 of the TAFs to the rendered targets under their mask, on the (locked)
+    student's own fields, unrolled from a first frame as the exported step runs."""
+    targets = window.taf_targets(step.links, taf_width)
+    total = torch.zeros(())
+    for t in range(len(window.features)):
+        frame = StudentFrames(step, window.features[t:t + 1])
+        with torch.no_grad():
+            if t == 0:
+                prev_pafs, prev_heatmaps = frame.first_frame_fields()
+                for _ in range(first_iterations - 1):
+                    prev_pafs, prev_heatmaps = frame.recurrent(prev_pafs, prev_heatmaps)
+                prev_memory = frame.taf_memory()
+                prev_tafs = torch.zeros(1, step.taf_channels, *window.features.shape[2:])
+            pafs, heatmaps = frame.recurrent(prev_pafs, prev_heatmaps)
+        if t > 0 and t % bptt_length == 0:
+            prev_tafs = prev_tafs.detach()
+        tafs = frame.tafs(prev_memory, prev_pafs, pafs, prev_tafs)
+        mask = window.taf_mask[t:t + 1]
+        total = total + F.mse_loss(tafs * mask, targets[t:t + 1] * mask)
+        prev_pafs, prev_heatmaps, prev_tafs = pafs, heatmaps, tafs
+        with torch.no_grad():
+            prev_memory = frame.taf_memory()
+    return total / len(window.features)
 
 
 # -- training -------------------------------------------------------------------------------
 
-def trainable_parameters(step):
-    """Model I: the TAF block only. II: the recurrent stage and the TAF block. III: the [L,R]
-    block (its PAF branch and the TAF block) and the heatmap branch. The backbone and the
-    first-frame stage stay frozen."""
-    if step.model_type == "I":
-        modules = [step.taf]
-    else:
-        modules = [step.stages[1], step.taf]
+def freeze_all_but(step, modules):
+    """Only `modules` train, less the first-layer depthwise filters that read features."""
     for parameter in step.parameters():
         parameter.requires_grad = False
-    parameters = [p for module in modules for p in module.parameters()]
-    for parameter in parameters:
-        parameter.requires_grad = True
+    parameters = []
+    for module in modules:
+        for name, parameter in module.named_parameters():
+            if "layers.0.depthwise" not in name:
+                parameter.requires_grad = True
+                parameters.append(parameter)
     return parameters
 
 
-def clip_loss(step, clip, taf_width):
-    """Unrolled over the clip from a zero state: L2 to Model I's PAFs and heatmaps (Models II,
-    III) and to the rendered TAFs under their mask, averaged over frames."""
-    tensor = lambda array: torch.from_numpy(array.astype(np.float32))
-    features, pafs, heatmaps = tensor(clip.features), tensor(clip.pafs), tensor(clip.heatmaps)
-    tafs, mask = tensor(clip.taf_targets(step.links, taf_width)), tensor(clip.taf_mask)
-    state = step.zero_state(*features.shape[2:])
-    losses = {name: torch.zeros(()) for name in ("pafs", "heatmaps", "tafs")}
-    for t in range(len(features)):
-        out = step.step_from_features(features[t:t + 1], *state)
-        if step.model_type != "I":
-            losses["heatmaps"] = losses["heatmaps"] + F.mse_loss(out[0], heatmaps[t:t + 1])
-            losses["pafs"] = losses["pafs"] + F.mse_loss(out[1], pafs[t:t + 1])
-        losses["tafs"] = losses["tafs"] + F.mse_loss(out[2] * mask[t:t + 1],
-                                                     tafs[t:t + 1] * mask[t:t + 1])
-        state = list(out[3:])
-    return {name: value / len(features) for name, value in losses.items()}
+def optimise(parameters, steps, loss_of_step, config, log, name, evaluate=None):
+    """Adam with the rate halved at 50 % and 80 % of the steps; a log line every 5 %."""
+    optimiser = torch.optim.Adam(parameters, lr=config.learning_rate, betas=config.betas,
+                                 weight_decay=config.weight_decay)
+    schedule = torch.optim.lr_scheduler.MultiStepLR(
+        optimiser, [int(steps * 0.5), int(steps * 0.8)], gamma=0.5)
+    history, started, every = [], time.perf_counter(), max(steps // 20, 1)
+    for iteration in range(steps):
+        loss = loss_of_step(iteration)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        schedule.step()
+        history.append({"step": iteration + 1, "loss": loss.item()})
+        if (iteration + 1) % every == 0 or iteration == 0:
+            recent = float(np.mean([h["loss"] for h in history[-every:]]))
+            line = f"{name} step {iteration + 1}/{steps}  training loss {recent:.6f}"
+            if evaluate is not None and (iteration + 1) % (every * 4) == 0:
+                history[-1]["held_out"] = evaluate()
+                line += f"  held-out {history[-1]['held_out']}"
+            log(line + f"  ({time.perf_counter() - started:.0f} s)")
+    return history
 
 
-def train(step, clips, config, log=print):
+def train(step, footage, config, log=print, held_out=()):
+    """Phase 1 (Models II: the recurrent stage) then phase 2 (the TAF block). Returns the loss
+    history of each phase; `held_out` windows are scored along the way."""
+    if step.model_type != "II":
+        raise ValueError(f"this trainer trains Model II, not Model {step.model_type}")
     # Zero-initialised residual branches start with tiny gradients; denormal floats would slow
     # every CPU convolution of the backward pass many times over.
     torch.set_flush_denormal(True)
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    parameters = trainable_parameters(step)
-    optimiser = torch.optim.Adam(parameters, lr=config.learning_rate, betas=config.betas,
-                                 weight_decay=config.weight_decay)
-    schedule = torch.optim.lr_scheduler.MultiStepLR(
-        optimiser, [int(config.steps * 0.5), int(config.steps * 0.8)], gamma=0.5)
+    step.image_mode_iterations = config.image_mode_iterations
+    evaluate = (lambda: held_out_losses(step, held_out, config)) if held_out else None
     step.train()
-    history, started = [], time.perf_counter()
-    for iteration in range(config.steps):
-        clip = clips[int(rng.integers(len(clips)))]
-        losses = clip_loss(step, clip, config.taf_width)
-        total = sum(losses.values())
-        optimiser.zero_grad()
-        total.backward()
-        optimiser.step()
-        schedule.step()
-        history.append({k: v.item() for k, v in losses.items()})
-        if (iteration + 1) % max(config.steps // 20, 1) == 0 or iteration == 0:
-            recent = history[-max(config.steps // 20, 1):]
-            mean = {k: float(np.mean([h[k] for h in recent])) for k in recent[0]}
-            log(f"step {iteration + 1}/{config.steps}  " + "  ".join(
-                f"{k} {v:.5f}" for k, v in mean.items()) +
-                f"  ({time.perf_counter() - started:.0f} s)")
+    history = {}
+    if config.spatial_steps:
+        def spatial_step(_):
+            source = footage[int(rng.integers(len(footage)))]
+            if rng.random() < config.image_mode_share:
+                window = sample_window(source, 1, config, rng)
+                return spatial_loss(step, window, config.image_mode_training_iterations, 0,
+                                    config.bptt_length, rng)
+            window = sample_window(source, config.sequence_length, config, rng)
+            return spatial_loss(step, window, config.image_mode_iterations,
+                                config.recovery_probability, config.bptt_length, rng)
+        history["spatial"] = optimise(freeze_all_but(step, [step.stages[1]]),
+                                      config.spatial_steps, spatial_step, config, log,
+                                      "recurrent stage", evaluate)
+    if config.taf_steps:
+        def taf_step(_):
+            source = footage[int(rng.integers(len(footage)))]
+            window = sample_window(source, config.sequence_length, config, rng)
+            return taf_loss(step, window, step.image_mode_iterations, config.taf_width,
+                            config.bptt_length)
+        history["taf"] = optimise(freeze_all_but(step, [step.taf]), config.taf_steps,
+                                  taf_step, config, log, "TAF block", evaluate)
     step.eval()
     return history
 
 
-def mean_losses(step, clips, taf_width):
+def held_out_footage(folders, labeller):
+    """The held-out clips, labelled, for the losses only (never trained on)."""
+    footage = []
+    for name, scale, start, frames in HELD_OUT:
+        try:
+            path = find_file(folders, name)
+        except FileNotFoundError:
+            continue
+        footage.append(label_frames(f"{name} x{scale}", read_video(path, scale, start, frames),
+                                    labeller))
+    return footage
+
+
+def held_out_losses(step, held_out, config, windows_per_clip=6):
+    """Mean spatial loss (the card's Image Mode, no corruption) and TAF loss, over the same
+    windows of the held-out footage every time."""
+    rng = np.random.default_rng(config.seed + 1)
+    windows = [sample_window(footage, config.sequence_length, config, rng)
+               for footage in held_out for _ in range(windows_per_clip)]
     with torch.no_grad():
-        losses = [clip_loss(step, clip, taf_width) for clip in clips]
-    return {k: round(float(np.mean([l[k].item() for l in losses])), 6) for k in losses[0]}
+        spatial = [spatial_loss(step, w, step.image_mode_iterations, 0, config.bptt_length, rng)
+                   for w in windows]
+        tafs = [taf_loss(step, w, step.image_mode_iterations, config.taf_width,
+                         config.bptt_length) for w in windows]
+    return {"fields": round(float(np.mean([s.item() for s in spatial])), 6),
+            "tafs": round(float(np.mean([s.item() for s in tafs])), 6)}
+
+
+ARRAYS = ("features", "pafs", "heatmaps")
+
+
+def save_footage(folder, labelling, footage, held_out):
+    """The labelled footage as one .npy file per array (loaded memory-mapped, so that several
+    training runs share one copy) and the rest in a pickle."""
+    folder.mkdir(exist_ok=True)
+    records = []
+    for index, item in enumerate(footage + held_out):
+        for name in ARRAYS:
+            np.save(folder / f"{index}-{name}.npy", getattr(item, name))
+        records.append({f.name: getattr(item, f.name) for f in fields(item)
+                        if f.name not in ARRAYS})
+    with (folder / "footage.pkl").open("wb") as file:
+        pickle.dump({"labelling": labelling, "records": records, "training": len(footage)}, file)
+
+
+def load_footage(folder):
+    """(labelling, training footage, held-out footage) as save_footage left them, or None."""
+    if not (folder / "footage.pkl").is_file():
+        return None
+    with (folder / "footage.pkl").open("rb") as file:
+        saved = pickle.load(file)
+    footage = [Footage(**record, **{name: np.load(folder / f"{index}-{name}.npy", mmap_mode="r")
+                                    for name in ARRAYS})
+               for index, record in enumerate(saved["records"])]
+    return saved["labelling"], footage[:saved["training"]], footage[saved["training"]:]
 
 
 def describe(config):

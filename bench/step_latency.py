@@ -53,7 +53,8 @@ def conv_flops(model_path, height, width):
     for node in inferred.graph.node:
         if node.op_type != "Conv":
             continue
-        out_channels, in_per_group, kh, kw = weights[node.input[1]]
+        # A layer's share of a concatenation convolves a Slice of its weight.
+        out_channels, in_per_group, kh, kw = weights.get(node.input[1]) or shapes[node.input[1]]
         _, _, oh, ow = shapes[node.output[0]]
         flops += 2 * out_channels * in_per_group * kh * kw * oh * ow
     return flops / 1e9, sum(int(np.prod(s)) for s in weights.values())

@@ -452,7 +452,8 @@ BAD_CARDS = {
     "limb past the keypoints": (edited_card(lambda c: c["skeleton"]["limbs"].append([1, 99])),
                                 "limbs"),
     "TAF channels not 2 per link": (edited_card(lambda c: c["taf_links"].pop()), "TAF"),
-    "engine rows not objects": (edited_card(lambda c: c["measured"].update(engines={"rows": [1]})),
+    "engine rows not objects": (edited_card(lambda c: c.setdefault("measured", {}).update(
+        engines={"rows": [1]})),
                                 "measured.engines.rows"),
 }
 

@@ -21,18 +21,19 @@ import click
 @click.option("--out-dir", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Where to write staf-TYPE-TOPOLOGY-coco18.onnx and training.json.")
 @click.option("--spatial-steps", type=click.IntRange(0), default=None,
-              help="Phase 1 steps: the recurrent stage (default 3000).")
+              help="Phase 1 steps: the recurrent stage (default 1000).")
 @click.option("--taf-steps", type=click.IntRange(0), default=None,
-              help="Phase 2 steps: the TAF block on the student's fields (default 600).")
+              help="Phase 2 steps: the TAF block on the student's fields (default 200).")
 @click.option("--sequence-length", type=click.IntRange(1), default=None,
               help="Frames per Video Mode window (default 8).")
 @click.option("--recovery", type=click.FloatRange(0, 1), default=None,
-              help="Share of windows whose state is corrupted at one frame (default 0.3).")
+              help="Share of windows whose state is corrupted at one frame (default 0; run C of "
+                   "models/README.md used 0.3).")
 @click.option("--image-mode-iterations", type=click.IntRange(1), default=None,
-              help="Recurrent iterations on a first frame, the card's k (default 3).")
+              help="Recurrent iterations on a first frame, the card's k (default 1; run D used 3).")
 @click.option("--image-mode-share", type=click.FloatRange(0, 1), default=None,
-              help="Share of phase 1 samples that are single frames refined 5 times (default "
-                   "0.25).")
+              help="Share of phase 1 samples that are single frames refined 5 times (Image "
+                   "Mode; default 0, run D used 0.25).")
 @click.option("--teacher-scale", type=click.FloatRange(1, 3), default=None,
               help="The teacher (Model I) sees each frame this much larger (default 1).")
 @click.option("--init", "init_graph", type=click.Path(dir_okay=False, path_type=Path),

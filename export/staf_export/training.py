@@ -19,6 +19,9 @@ it, as the paper's phases do:
   region erased, and the targets stay the teacher's, so that the state cannot lock a person
   out.
 
+Image Mode samples and recovery are options (`TrainingConfig`), off in the defaults: at this
+budget neither paid (models/README.md, "Model II training").
+
 Model II trains in two phases, as in the paper: first the recurrent PAF and heatmap stage, then,
 with that locked, the TAF block on the student's own fields. The backbone, stage 1 and the
 first layer's depthwise filters of each trained branch stay as they were (pretrained, or the
@@ -45,8 +48,10 @@ class TrainingConfig:
     model_type: str = "II"
     topology: str = "B"
     seed: int = 0
-    spatial_steps: int = 3000  # phase 1: the recurrent stage (Model II); 0 for Model I
-    taf_steps: int = 600  # phase 2: the TAF block on the student's own fields
+    # The defaults are the shipped Model II-B's run (B of models/README.md's ablation): Image
+    # Mode and recovery augmentation are there to turn on, but did not pay at this budget.
+    spatial_steps: int = 1000  # phase 1: the recurrent stage
+    taf_steps: int = 200  # phase 2: the TAF block on the student's own fields
     sequence_length: int = 8
     bptt_length: int = 8  # truncated back-propagation: the state is detached every this many frames
     learning_rate: float = 2e-4  # the paper's Video Mode rate is 4e-5 over 300k steps; ours are few
@@ -55,10 +60,10 @@ class TrainingConfig:
     # gradients it shrank the pretrained weights steadily (the first layer's by half in 1,000
     # steps at 5e-4), which cost more than all the training gained.
     weight_decay: float = 0.0
-    image_mode_share: float = 0.25  # of the phase 1 samples: one frame, refined k times
+    image_mode_share: float = 0.0  # of the phase 1 samples: one frame, refined 5 times
     image_mode_training_iterations: int = 5
-    image_mode_iterations: int = 3  # k of a first frame at inference (the card's)
-    recovery_probability: float = 0.3  # of a window: one frame's incoming state corrupted
+    image_mode_iterations: int = 1  # k of a first frame at inference (the card's)
+    recovery_probability: float = 0.0  # of a window: one frame's incoming state corrupted
     teacher_scale: float = 1.0  # the teacher sees the frame this much larger
     crop_cells: tuple = (32, 40)  # a window's crop of the grid, (rows, columns)
     moved_frames: int = 8  # frames of a Video Mode augmentation sequence

@@ -41,7 +41,7 @@ def run(frames, corrupt=None):
         fields = network(frame)
         keypoints, _ = decoder(fields.heatmaps, fields.pafs)
         poses.append(keypoints)
-    return poses, network.card
+    return poses
 
 
 def found(person, people, tolerance=1.5):
@@ -59,17 +59,17 @@ def large_people(poses):
     return [p for p in poses if (p[:, 2] > 0).sum() >= 10]
 
 
-def erase(arrays, person, card, margin=2):
+def erase(arrays, person, margin=2):
     """Zero the box around a person (grid cells) in every spatial state tensor."""
     visible = person[person[:, 2] > 0, :2]
     (x0, y0), (x1, y1) = np.floor(visible.min(0)) - margin, np.ceil(visible.max(0)) + margin
-    for spec, array in zip(card["state"], arrays):
+    for array in arrays:
         if array.ndim == 4:
             array[..., max(int(y0), 0):int(y1) + 1, max(int(x0), 0):int(x1) + 1] = 0
 
 
 def test_people_come_back_after_the_state_is_zeroed(frames):
-    reference, _ = run(frames)
+    reference = run(frames)
     people = large_people(reference[-1])
     assert len(people) >= 2
 
@@ -78,17 +78,17 @@ def test_people_come_back_after_the_state_is_zeroed(frames):
             if array.ndim == 4:
                 array[:] = 0  # `started` stays 1: not a first frame
 
-    corrupted, _ = run(frames, zero)
+    corrupted = run(frames, zero)
     for person in people:
         assert found(person, corrupted[LOST_AT + WITHIN - 1])
 
 
 def test_a_person_erased_from_the_state_comes_back(frames):
-    reference, card = run(frames)
+    reference = run(frames)
     people = large_people(reference[LOST_AT - 1])
     assert len(people) >= 2
     for lost in people:
-        corrupted, _ = run(frames, lambda arrays, _, lost=lost: erase(arrays, lost, card))
+        corrupted = run(frames, lambda arrays, _, lost=lost: erase(arrays, lost))
         later = large_people(reference[LOST_AT + WITHIN - 1])
         back = [p for p in later if found(p, [lost], tolerance=4)]  # the same person later on
         assert back and found(back[0], corrupted[LOST_AT + WITHIN - 1])

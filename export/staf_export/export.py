@@ -140,7 +140,6 @@ def model_card(step, weights_sha256=None, training=None):
         "state": state_spec(step),
         "first_frame": FIRST_FRAME[step.model_type],
         "recurrent_stage": None if step.model_type == "I" else step.recurrent_stage,
-        "image_mode_iterations": step.image_mode_iterations,
         "parameters": sum(p.numel() for p in step.parameters()),
         "weights": dict(WEIGHTS_PROVENANCE, sha256=weights_sha256),
         "training": training or {
@@ -162,10 +161,10 @@ def sha256_of(path):
 
 def export_step(step, path, card, example_height=DEFAULT_HEIGHT, example_width=496):
     """Write `step` as an ONNX graph with dynamic H, W (multiples of 8) and `card` in metadata
-    (its "state" as the step defines it)."""
+    (its "state" and "image_mode_iterations" as the step defines them)."""
     import onnx
 
-    card = dict(card, state=state_spec(step))
+    card = dict(card, state=state_spec(step), image_mode_iterations=step.image_mode_iterations)
 
     names = state_names(step)
     image = torch.zeros(1, example_height, example_width, 3, dtype=torch.uint8)

@@ -13,9 +13,10 @@ torch = pytest.importorskip("torch")
 from conftest import SHARED_DATA  # noqa: E402
 from staf_export.export import build_step, export_step, model_card  # noqa: E402
 from staf_export.training import (Labeller, StudentFrames, TrainingConfig,  # noqa: E402
-                                  corrupt_state, label_frames, load_footage, make_window,
-                                  match_people, move_poses, moved_footage, read_video,
-                                  save_footage, similarity_path, spatial_loss, taf_loss, train)
+                                  corrupt_state, joint_losses, label_frames, load_footage,
+                                  make_window, match_people, move_poses, moved_footage,
+                                  read_video, save_footage, similarity_path, spatial_loss,
+                                  taf_loss, train)
 
 
 def test_move_poses_follows_the_affine_map_and_drops_what_leaves_the_grid():
@@ -127,6 +128,49 @@ def test_the_training_forward_pass_is_the_exported_steps():
         next_tafs = later.tafs(frame.taf_memory(), pafs, next_pafs, tafs)
         for mine, theirs in zip((next_heatmaps, next_pafs, next_tafs), second[:3]):
             assert torch.allclose(mine, theirs, atol=1e-5)
+
+
+def test_the_model_three_training_forward_pass_is_the_exported_steps():
+    torch.manual_seed(0)
+    step = build_step("III", "B")
+    for parameter in step.parameters():
+        torch.nn.init.normal_(parameter, std=0.05)
+    features = [torch.rand(1, 864, 10, 12) for _ in range(3)]
+    with torch.no_grad():
+        outputs, state = [], step.zero_state(10, 12)
+        for frame_features in features:
+            *fields, = step.step_from_features(frame_features, *state)
+            outputs.append(fields[:3])
+            state = fields[3:]
+        frame = StudentFrames(step, features[0])
+        pafs, heatmaps = frame.first_frame_fields()
+        tafs, memories = torch.zeros_like(outputs[0][2]), frame.memories()
+        for t, frame_features in enumerate(features):
+            frame = StudentFrames(step, frame_features)
+            pafs, heatmaps, tafs = frame.fields_and_tafs(memories, pafs, heatmaps, tafs)
+            memories = frame.memories()
+            for mine, theirs in zip((heatmaps, pafs, tafs), outputs[t]):
+                assert torch.allclose(mine, theirs, atol=1e-5)
+
+
+def test_model_three_trains_both_its_losses_down(small_footage, paf_weights):
+    config, real, _ = small_footage
+    window = make_window(real, [0, 1, 2], (0, 0, 32, 40), config)
+    step = build_step("III", "B", graph_path=paf_weights)
+    rng = np.random.default_rng(0)
+    with torch.no_grad():
+        before = [loss.item() for loss in joint_losses(step, window, config.taf_width, 0, 8, rng)]
+    train_config = TrainingConfig(model_type="III", spatial_steps=8, taf_steps=4,
+                                  sequence_length=3, learning_rate=1e-4, crop_cells=(32, 40))
+    train(step, [real], train_config, log=lambda message: None)
+    with torch.no_grad():
+        after = [loss.item() for loss in joint_losses(step, window, config.taf_width, 0, 8, rng)]
+    assert after[0] < before[0] and after[1] < before[1]
+    # The previous TAFs, which the PAF branch starts blind to, now reach it.
+    tafs_start = step.paf_channels + 2 * 864
+    assert step.stages[1].paf.layers[0].pointwise.weight[:, tafs_start:].abs().sum() > 0
+    with pytest.raises(ValueError, match="no Image Mode"):
+        train(step, [real], TrainingConfig(model_type="III", image_mode_iterations=3))
 
 
 def test_image_mode_runs_the_recurrent_stage_k_times_on_first_frames_only(tmp_path, paf_weights):

@@ -1,4 +1,4 @@
-"""Training of Model II: its recurrent stage in Image and Video Mode, then its TAF block.
+"""Training of Models II and III: the recurrent stage in Image and Video Mode, then the TAF block.
 
 No registry carries human keypoint annotations, so labels come from the product itself: Model I
 (the pretrained six-stage PAF network), the teacher, labels real footage. Its six-stage heatmaps
@@ -23,7 +23,9 @@ Image Mode samples and recovery are options (`TrainingConfig`), off in the defau
 budget neither paid (models/README.md, "Model II training").
 
 Model II trains in two phases, as in the paper: first the recurrent PAF and heatmap stage, then,
-with that locked, the TAF block on the student's own fields. The backbone, stage 1 and the
+with that locked, the TAF block on the student's own fields. Model III's PAFs and TAFs come from
+one block, which the paper keeps unlocked throughout: first that block and the heatmap branch on
+both losses, then the TAF block alone (`train`). The backbone, stage 1 and the
 first layer's depthwise filters of each trained branch stay as they were (pretrained, or the
 TAF block's initial ones), so the backbone features' share of those layers is a fixed filtering
 computed without gradients (`FeatureShares`), which makes a training step several times cheaper.
@@ -416,16 +418,25 @@ class FeatureShares:
 
 
 class StudentFrames:
-    """Model II's recurrent stage and TAF block on cached features, the same functions as the
-    exported step (tested against StafStep), at a fraction of the cost."""
+    """Model II's or III's recurrent stage and TAF block on cached features, the same functions
+    as the exported step (tested against StafStep), at a fraction of the cost."""
 
     def __init__(self, step, features):
         self.step, self.features = step, features  # (1, 864, h, w)
         stage, fields = step.stages[1], step.paf_channels + step.heatmap_channels
-        self.paf_share = FeatureShares(stage.paf, features, fields)
+        # Where V^t and V^{t-1} sit in the inputs of the PAF branch and the TAF residual:
+        # (L, K, V) and (V^{t-1}, V^t, L^{t-1}, L^t, R^{t-1}) in Model II,
+        # (L^{t-1}, V^t, V^{t-1}, R^{t-1}) for both in Model III.
+        if step.model_type == "III":
+            current, self.memory_slot = step.paf_channels, step.paf_channels + FEATURE_CHANNELS
+            self.paf_share = FeatureShares(stage.paf, features, current)
+            self.taf_current = FeatureShares(step.taf.residual, features, current)
+        else:
+            self.memory_slot = 0
+            self.paf_share = FeatureShares(stage.paf, features, fields)
+            self.taf_current = FeatureShares(step.taf.residual, features, FEATURE_CHANNELS)
         self.heatmap_share = FeatureShares(stage.heatmap, features, fields)
-        self.taf_current = FeatureShares(step.taf.residual, features, FEATURE_CHANNELS)
-        self._taf_memory = None
+        self._memories = None
 
     def first_frame_fields(self):
         with torch.no_grad():
@@ -433,27 +444,52 @@ class StudentFrames:
             return stage.paf(self.features), stage.heatmap(self.features)
 
     def recurrent(self, prev_pafs, prev_heatmaps):
+        """Model II: psi_L then psi_K."""
         stage = self.step.stages[1]
         pafs = stage.paf.from_shares(
             [stage.paf.share(torch.cat([prev_pafs, prev_heatmaps], 1), 0),
              self.paf_share.share(bias=True)])
-        heatmaps = stage.heatmap.from_shares(
-            [stage.heatmap.share(torch.cat([pafs, prev_heatmaps], 1), 0),
-             self.heatmap_share.share(bias=True)])
-        return pafs, heatmaps
+        return pafs, self.heatmaps(pafs, prev_heatmaps)
+
+    def heatmaps(self, pafs, prev_heatmaps):
+        branch = self.step.stages[1].heatmap
+        return branch.from_shares([branch.share(torch.cat([pafs, prev_heatmaps], 1), 0),
+                                   self.heatmap_share.share(bias=True)])
+
+    def memories(self):
+        """This frame's features as the next frame's V^{t-1}: their share of the TAF block
+        (and in Model III of the PAF branch), as the step's state carries them."""
+        if self._memories is None:
+            branches = [self.step.taf.residual]
+            if self.step.model_type == "III":
+                branches.append(self.step.stages[1].paf)
+            self._memories = [FeatureShares(branch, self.features, self.memory_slot)
+                              for branch in branches]
+        return [memory.share(bias=False) for memory in self._memories]
 
     def taf_memory(self):
-        """This frame's features as the next frame's V^{t-1}: their share of the TAF block."""
-        if self._taf_memory is None:
-            self._taf_memory = FeatureShares(self.step.taf.residual, self.features, 0)
-        return self._taf_memory.share(bias=False)
+        return self.memories()[0]
 
     def tafs(self, prev_memory, prev_pafs, pafs, prev_tafs):
+        """Model II's TAF block."""
         branch = self.step.taf.residual
         start = 2 * FEATURE_CHANNELS
         shares = [prev_memory, self.taf_current.share(bias=True),
                   branch.share(torch.cat([prev_pafs, pafs, prev_tafs], 1), start)]
         return self.step.taf(pafs, shares)
+
+    def fields_and_tafs(self, prev_memories, prev_pafs, prev_heatmaps, prev_tafs):
+        """Model III: the [L, R] block on (L^{t-1}, V^t, V^{t-1}, R^{t-1}), then psi_K."""
+        prev_taf_memory, prev_paf_memory = prev_memories
+        paf_branch, taf_branch = self.step.stages[1].paf, self.step.taf.residual
+        tafs_start = self.step.paf_channels + 2 * FEATURE_CHANNELS
+        pafs = paf_branch.from_shares([paf_branch.share(prev_pafs, 0),
+                                       self.paf_share.share(bias=True),
+                                       paf_branch.share(prev_tafs, tafs_start), prev_paf_memory])
+        tafs = self.step.taf(pafs, [taf_branch.share(prev_pafs, 0),
+                                    self.taf_current.share(bias=True),
+                                    taf_branch.share(prev_tafs, tafs_start), prev_taf_memory])
+        return pafs, self.heatmaps(pafs, prev_heatmaps), tafs
 
 
 def corrupt_state(pafs, heatmaps, tracks, rng):
@@ -528,6 +564,35 @@ def taf_loss(step, window, first_iterations, taf_width, bptt_length):
     return total / len(window.features)
 
 
+def joint_losses(step, window, taf_width, recovery_probability, bptt_length, rng):
+    """Model III, whose PAFs and TAFs come from one block: the mean field loss and the mean TAF
+    loss (under its mask) of every frame, unrolled from a first frame as the exported step
+    runs, with the same truncation and corruption as `spatial_loss`."""
+    targets = window.taf_targets(step.links, taf_width)
+    corrupted_at = -1
+    if len(window.features) > 1 and rng.random() < recovery_probability:
+        corrupted_at = int(rng.integers(1, len(window.features)))
+    fields, tafs_loss = torch.zeros(()), torch.zeros(())
+    for t in range(len(window.features)):
+        frame = StudentFrames(step, window.features[t:t + 1])
+        if t == 0:
+            pafs, heatmaps = frame.first_frame_fields()
+            tafs = torch.zeros(1, step.taf_channels, *window.features.shape[2:])
+            memories = frame.memories()
+        if t == corrupted_at:
+            pafs, heatmaps, _ = corrupt_state(pafs, heatmaps, window.tracks[t - 1], rng)
+        if t > 0 and t % bptt_length == 0:
+            pafs, heatmaps, tafs = pafs.detach(), heatmaps.detach(), tafs.detach()
+            memories = [memory.detach() for memory in memories]
+        pafs, heatmaps, tafs = frame.fields_and_tafs(memories, pafs, heatmaps, tafs)
+        memories = frame.memories()
+        mask = window.taf_mask[t:t + 1]
+        fields = fields + F.mse_loss(pafs, window.pafs[t:t + 1]) \
+            + F.mse_loss(heatmaps, window.heatmaps[t:t + 1])
+        tafs_loss = tafs_loss + F.mse_loss(tafs * mask, targets[t:t + 1] * mask)
+    return fields / len(window.features), tafs_loss / len(window.features)
+
+
 # -- training -------------------------------------------------------------------------------
 
 def freeze_all_but(step, modules):
@@ -568,10 +633,16 @@ def optimise(parameters, steps, loss_of_step, config, log, name, evaluate=None):
 
 
 def train(step, footage, config, log=print, held_out=()):
-    """Phase 1 (Models II: the recurrent stage) then phase 2 (the TAF block). Returns the loss
-    history of each phase; `held_out` windows are scored along the way."""
-    if step.model_type != "II":
-        raise ValueError(f"this trainer trains Model II, not Model {step.model_type}")
+    """Two phases, each with its loss history; `held_out` windows are scored along the way.
+
+    Model II, as in the paper: first the recurrent stage, then with it locked the TAF block on
+    the stage's own fields. Model III, whose PAFs and TAFs come from one block that the paper
+    keeps unlocked throughout: first that block and the heatmap branch on both losses, then the
+    TAF block alone, still on both (its TAFs feed the next frame's PAFs)."""
+    if step.model_type not in ("II", "III"):
+        raise ValueError(f"this trainer trains Models II and III, not Model {step.model_type}")
+    if step.model_type == "III" and (config.image_mode_iterations != 1 or config.image_mode_share):
+        raise ValueError("Model III has no Image Mode: its first frame runs stage 1 once")
     # Zero-initialised residual branches start with tiny gradients; denormal floats would slow
     # every CPU convolution of the backward pass many times over.
     torch.set_flush_denormal(True)
@@ -579,29 +650,41 @@ def train(step, footage, config, log=print, held_out=()):
     rng = np.random.default_rng(config.seed)
     step.image_mode_iterations = config.image_mode_iterations
     evaluate = (lambda: held_out_losses(step, held_out, config)) if held_out else None
+
+    def video_window():
+        source = footage[int(rng.integers(len(footage)))]
+        return sample_window(source, config.sequence_length, config, rng)
+
+    def spatial_step(_):
+        if rng.random() < config.image_mode_share:
+            window = sample_window(footage[int(rng.integers(len(footage)))], 1, config, rng)
+            return spatial_loss(step, window, config.image_mode_training_iterations, 0,
+                                config.bptt_length, rng)
+        return spatial_loss(step, video_window(), config.image_mode_iterations,
+                            config.recovery_probability, config.bptt_length, rng)
+
+    def taf_step(_):
+        return taf_loss(step, video_window(), step.image_mode_iterations, config.taf_width,
+                        config.bptt_length)
+
+    def joint_step(_):
+        return sum(joint_losses(step, video_window(), config.taf_width,
+                                config.recovery_probability, config.bptt_length, rng))
+
+    if step.model_type == "II":
+        phases = [("spatial", "recurrent stage", [step.stages[1]], config.spatial_steps,
+                   spatial_step),
+                  ("taf", "TAF block", [step.taf], config.taf_steps, taf_step)]
+    else:
+        phases = [("spatial", "[L, R] block and heatmaps", [step.stages[1], step.taf],
+                   config.spatial_steps, joint_step),
+                  ("taf", "TAF block", [step.taf], config.taf_steps, joint_step)]
     step.train()
     history = {}
-    if config.spatial_steps:
-        def spatial_step(_):
-            source = footage[int(rng.integers(len(footage)))]
-            if rng.random() < config.image_mode_share:
-                window = sample_window(source, 1, config, rng)
-                return spatial_loss(step, window, config.image_mode_training_iterations, 0,
-                                    config.bptt_length, rng)
-            window = sample_window(source, config.sequence_length, config, rng)
-            return spatial_loss(step, window, config.image_mode_iterations,
-                                config.recovery_probability, config.bptt_length, rng)
-        history["spatial"] = optimise(freeze_all_but(step, [step.stages[1]]),
-                                      config.spatial_steps, spatial_step, config, log,
-                                      "recurrent stage", evaluate)
-    if config.taf_steps:
-        def taf_step(_):
-            source = footage[int(rng.integers(len(footage)))]
-            window = sample_window(source, config.sequence_length, config, rng)
-            return taf_loss(step, window, step.image_mode_iterations, config.taf_width,
-                            config.bptt_length)
-        history["taf"] = optimise(freeze_all_but(step, [step.taf]), config.taf_steps,
-                                  taf_step, config, log, "TAF block", evaluate)
+    for phase, name, modules, steps, loss_of_step in phases:
+        if steps:
+            history[phase] = optimise(freeze_all_but(step, modules), steps, loss_of_step,
+                                      config, log, name, evaluate)
     step.eval()
     return history
 
@@ -626,10 +709,14 @@ def held_out_losses(step, held_out, config, windows_per_clip=6):
     windows = [sample_window(footage, config.sequence_length, config, rng)
                for footage in held_out for _ in range(windows_per_clip)]
     with torch.no_grad():
-        spatial = [spatial_loss(step, w, step.image_mode_iterations, 0, config.bptt_length, rng)
-                   for w in windows]
-        tafs = [taf_loss(step, w, step.image_mode_iterations, config.taf_width,
-                         config.bptt_length) for w in windows]
+        if step.model_type == "III":
+            spatial, tafs = zip(*[joint_losses(step, w, config.taf_width, 0, config.bptt_length,
+                                               rng) for w in windows])
+        else:
+            spatial = [spatial_loss(step, w, step.image_mode_iterations, 0, config.bptt_length,
+                                    rng) for w in windows]
+            tafs = [taf_loss(step, w, step.image_mode_iterations, config.taf_width,
+                             config.bptt_length) for w in windows]
     return {"fields": round(float(np.mean([s.item() for s in spatial])), 6),
             "tafs": round(float(np.mean([s.item() for s in tafs])), 6)}
 

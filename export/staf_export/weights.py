@@ -115,7 +115,11 @@ def load_pretrained(step, graph_path):
 
 
 def _widen_model3_input(step, parameter, value, target):
-    """Pretrained first PAF layer input (L, K, V) -> Model III's (L, V^t, V^{t-1}, R)."""
+    """Pretrained first PAF layer input (L, K, V) -> Model III's (L, V^t, V^{t-1}, R).
+
+    V^{t-1} gets V's depthwise filters, R identity ones (training keeps first-layer depthwise
+    filters fixed); the pointwise weights of both start at zero, so the branch starts blind to
+    them and training opens them."""
     if step.model_type != "III" or not parameter.startswith("stages.1.paf.layers.0."):
         raise ValueError(f"{parameter}: pretrained shape {tuple(value.shape)} does not fit "
                          f"{tuple(target.shape)}")
@@ -126,6 +130,7 @@ def _widen_model3_input(step, parameter, value, target):
     if "depthwise" in parameter:
         widened[:pafs + features] = value[keep]
         widened[pafs + features:pafs + 2 * features] = value[pafs + heatmaps:]
+        widened[pafs + 2 * features:, 0, value.shape[2] // 2, value.shape[3] // 2] = 1.0
     else:
         widened[:, :pafs + features] = value[:, keep]
     return widened

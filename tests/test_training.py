@@ -209,6 +209,15 @@ def test_labelled_footage_round_trips_through_the_cache(small_footage, tmp_path)
     assert all(np.array_equal(a, b) for a, b in zip(footage[0].sure, real.sure))
 
 
+def test_a_cache_is_labelled_for_its_footage_and_teacher(monkeypatch):
+    import staf_export.training as training
+    labelling = TrainingConfig().labelling()
+    assert TrainingConfig(teacher_scale=1.5).labelling() != labelling
+    assert TrainingConfig(spatial_steps=5).labelling() == labelling  # training, not labels
+    monkeypatch.setattr(training, "TRAINING_VIDEOS", training.TRAINING_VIDEOS[:-1])
+    assert TrainingConfig().labelling() != labelling
+
+
 def test_a_few_training_steps_lower_the_loss_and_the_export_still_runs(small_footage, tmp_path,
                                                                        paf_weights):
     config, real, moved = small_footage

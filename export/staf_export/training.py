@@ -82,11 +82,13 @@ class TrainingConfig:
     max_translation: float = 50.0
 
     def labelling(self):
-        """The fields that decide the labels (a labelled-footage cache is valid for these)."""
+        """What decides the labels: these fields and the footage (a labelled-footage cache is
+        valid for these)."""
         keys = ("seed", "moved_frames", "teacher_scale", "moved_per_still", "moved_per_video",
                 "label_threshold", "label_min_keypoints", "scale_range", "rotation_range",
                 "max_translation")
-        return {key: describe(self)[key] for key in keys}
+        footage = [list(item) for item in TRAINING_VIDEOS + TRAINING_STILLS + HELD_OUT]
+        return {**{key: describe(self)[key] for key in keys}, "footage": footage}
 
 
 # -- labels ---------------------------------------------------------------------------------

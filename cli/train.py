@@ -40,8 +40,8 @@ import click
 @click.option("--learning-rate", type=click.FloatRange(0, min_open=True), default=None,
               help="Adam's rate, halved at 50 % and 80 % of each phase (default 2e-4).")
 @click.option("--init", "init_graph", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="Start from this exported Model II graph's weights (to train "
-              "on) instead of the pretrained stage 3.")
+              default=None, help="Start from this exported graph's weights (a Model II or III of "
+              "the same type and topology) instead of the pretrained stage 3.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--cache", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Keep the labelled footage in this folder and reuse it when it was labelled "
@@ -64,21 +64,21 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
     if model_type not in ("II", "III") or topology not in ("A", "B", "C"):
         raise click.ClickException(f"cannot train {model}: this trainer trains Models II and "
                                    "III, topology A, B or C")
-    if model_type == "III" and ((image_mode_iterations or 1) > 1 or image_mode_share):
-        raise click.ClickException("Model III has no Image Mode: its first frame runs stage 1 "
-                                   "once")
     if not out_dir.parent.is_dir():  # as every command: the output's own folder only is made
         raise click.ClickException(f"cannot write {out_dir}: {out_dir.parent} is not an "
                                    "existing directory")
-    out_dir.mkdir(exist_ok=True)
     torch.manual_seed(seed)
     chosen = {"spatial_steps": spatial_steps, "taf_steps": taf_steps,
               "sequence_length": sequence_length, "recovery_probability": recovery,
               "image_mode_iterations": image_mode_iterations,
               "image_mode_share": image_mode_share, "teacher_scale": teacher_scale,
               "learning_rate": learning_rate}
-    config = replace(TrainingConfig(model_type=model_type, topology=topology, seed=seed),
-                     **{k: v for k, v in chosen.items() if v is not None})
+    try:
+        config = replace(TrainingConfig(model_type=model_type, topology=topology, seed=seed),
+                         **{k: v for k, v in chosen.items() if v is not None})
+    except ValueError as error:
+        raise click.ClickException(str(error)) from None
+    out_dir.mkdir(exist_ok=True)
     log = lambda message: click.echo(message, err=True)
     started = time.perf_counter()
     saved = load_footage(cache) if cache is not None else None

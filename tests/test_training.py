@@ -169,8 +169,21 @@ def test_model_three_trains_both_its_losses_down(small_footage, paf_weights):
     # The previous TAFs, which the PAF branch starts blind to, now reach it.
     tafs_start = step.paf_channels + 2 * 864
     assert step.stages[1].paf.layers[0].pointwise.weight[:, tafs_start:].abs().sum() > 0
+
+
+def test_model_three_with_image_mode_is_a_one_line_error_before_any_work(tmp_path, paf_weights):
+    from click.testing import CliRunner
+    from cli.train import main as staf_train
+
     with pytest.raises(ValueError, match="no Image Mode"):
-        train(step, [real], TrainingConfig(model_type="III", image_mode_iterations=3))
+        TrainingConfig(model_type="III", image_mode_iterations=3)
+    result = CliRunner().invoke(staf_train, [
+        "--model", "III-B", "--weights", str(paf_weights), "--data", str(SHARED_DATA),
+        "--out-dir", str(tmp_path / "out"), "--image-mode-share", "0.25"])
+    assert result.exit_code == 1
+    assert result.output.strip() == ("Error: Model III has no Image Mode: its first frame runs "
+                                     "stage 1 once")
+    assert not (tmp_path / "out").exists()
 
 
 def test_image_mode_runs_the_recurrent_stage_k_times_on_first_frames_only(tmp_path, paf_weights):

@@ -81,6 +81,10 @@ class TrainingConfig:
     rotation_range: tuple = (-20.0, 30.0)
     max_translation: float = 50.0
 
+    def __post_init__(self):
+        if self.model_type == "III" and (self.image_mode_iterations != 1 or self.image_mode_share):
+            raise ValueError("Model III has no Image Mode: its first frame runs stage 1 once")
+
     def labelling(self):
         """What decides the labels: these fields and the footage (a labelled-footage cache is
         valid for these)."""
@@ -577,17 +581,18 @@ def joint_losses(step, window, taf_width, recovery_probability, bptt_length, rng
     fields, tafs_loss = torch.zeros(()), torch.zeros(())
     for t in range(len(window.features)):
         frame = StudentFrames(step, window.features[t:t + 1])
-        if t == 0:
+        current_memories = frame.memories()
+        if t == 0:  # a first frame's features stand in for the previous frame's
             pafs, heatmaps = frame.first_frame_fields()
             tafs = torch.zeros(1, step.taf_channels, *window.features.shape[2:])
-            memories = frame.memories()
+            memories = current_memories
         if t == corrupted_at:
             pafs, heatmaps, _ = corrupt_state(pafs, heatmaps, window.tracks[t - 1], rng)
         if t > 0 and t % bptt_length == 0:
             pafs, heatmaps, tafs = pafs.detach(), heatmaps.detach(), tafs.detach()
             memories = [memory.detach() for memory in memories]
         pafs, heatmaps, tafs = frame.fields_and_tafs(memories, pafs, heatmaps, tafs)
-        memories = frame.memories()
+        memories = current_memories
         mask = window.taf_mask[t:t + 1]
         fields = fields + F.mse_loss(pafs, window.pafs[t:t + 1]) \
             + F.mse_loss(heatmaps, window.heatmaps[t:t + 1])
@@ -643,8 +648,6 @@ def train(step, footage, config, log=print, held_out=()):
     TAF block alone, still on both (its TAFs feed the next frame's PAFs)."""
     if step.model_type not in ("II", "III"):
         raise ValueError(f"this trainer trains Models II and III, not Model {step.model_type}")
-    if step.model_type == "III" and (config.image_mode_iterations != 1 or config.image_mode_share):
-        raise ValueError("Model III has no Image Mode: its first frame runs stage 1 once")
     # Zero-initialised residual branches start with tiny gradients; denormal floats would slow
     # every CPU convolution of the backward pass many times over.
     torch.set_flush_denormal(True)

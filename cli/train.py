@@ -37,6 +37,9 @@ import click
                    "Mode; default 0, run D used 0.25).")
 @click.option("--teacher-scale", type=click.FloatRange(1, 3), default=None,
               help="The teacher (Model I) sees each frame this much larger (default 1).")
+@click.option("--foreground-weight", type=click.FloatRange(0), default=None,
+              help="Extra field-loss weight on grid cells where the teacher sees a keypoint or "
+                   "limb: 1 + this times its response there (default 0: plain L2).")
 @click.option("--learning-rate", type=click.FloatRange(0, min_open=True), default=None,
               help="Adam's rate, halved at 50 % and 80 % of each phase (default 2e-4).")
 @click.option("--init", "init_graph", type=click.Path(dir_okay=False, path_type=Path),
@@ -47,8 +50,8 @@ import click
               help="Keep the labelled footage in this folder and reuse it when it was labelled "
                    "the same way (several GB, memory-mapped; labelling takes minutes).")
 def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_length, recovery,
-         image_mode_iterations, image_mode_share, teacher_scale, learning_rate, init_graph, seed,
-         cache):
+         image_mode_iterations, image_mode_share, teacher_scale, foreground_weight, learning_rate,
+         init_graph, seed, cache):
     """Train Model II's recurrent stage (Image Mode, then Video Mode with long unrolls and
     recovery from corrupted state) and then its TAF block; or Model III's [PAF, TAF] block and
     heatmap branch together, then its TAF block. The backbone and stage 1 stay frozen."""
@@ -72,7 +75,7 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
               "sequence_length": sequence_length, "recovery_probability": recovery,
               "image_mode_iterations": image_mode_iterations,
               "image_mode_share": image_mode_share, "teacher_scale": teacher_scale,
-              "learning_rate": learning_rate}
+              "foreground_weight": foreground_weight, "learning_rate": learning_rate}
     try:
         config = replace(TrainingConfig(model_type=model_type, topology=topology, seed=seed),
                          **{k: v for k, v in chosen.items() if v is not None})

@@ -9,11 +9,13 @@ import onnxruntime as ort
 import pytest
 
 torch = pytest.importorskip("torch")
+import torch.nn.functional as F  # noqa: E402
 
 from conftest import SHARED_DATA  # noqa: E402
 from staf_export.export import build_step, export_step, model_card  # noqa: E402
 from staf_export.training import (Labeller, StudentFrames, TrainingConfig,  # noqa: E402
-                                  corrupt_state, joint_losses, label_frames, load_footage,
+                                  Window, corrupt_state, field_loss, joint_losses,
+                                  label_frames, load_footage,
                                   make_window, match_people, move_poses, moved_footage,
                                   read_video, save_footage, similarity_path, spatial_loss,
                                   taf_loss, train)
@@ -86,6 +88,26 @@ def test_a_window_crop_moves_the_labels_with_it(small_footage):
     shifted = whole.tracks[..., :2] - [6, 4]
     assert np.allclose(cropped.tracks[..., :2][inside], shifted[inside])
     assert (cropped.tracks[..., 0][inside] <= 31).all() and (cropped.tracks[..., 1][inside] <= 23).all()
+
+
+def test_the_foreground_weight_weighs_each_cell_by_the_teachers_response():
+    rng = np.random.default_rng(0)
+    target_pafs = torch.zeros(1, 4, 3, 5)
+    target_heatmaps = torch.zeros(1, 3, 3, 5)
+    target_heatmaps[0, 2] = 1.0  # background: not a person
+    target_heatmaps[0, 0, 1, 1] = 0.8
+    target_pafs[0, 3, 2, 4] = -0.5
+    window = Window(torch.zeros(1, 1, 3, 5), target_pafs, target_heatmaps, np.zeros((1, 0, 2, 3)),
+                    torch.ones(1, 1, 3, 5))
+    pafs = torch.from_numpy(rng.normal(size=(1, 4, 3, 5)).astype(np.float32))
+    heatmaps = torch.from_numpy(rng.normal(size=(1, 3, 3, 5)).astype(np.float32))
+    weight = np.ones((3, 5))
+    weight[1, 1], weight[2, 4] = 1 + 4 * 0.8, 1 + 4 * 0.5
+    expected = sum(((output - target).numpy() ** 2 * weight).mean()
+                   for output, target in ((pafs, target_pafs), (heatmaps, target_heatmaps)))
+    assert np.isclose(field_loss(pafs, heatmaps, window, 0, 4.0).item(), expected)
+    plain = F.mse_loss(pafs, target_pafs) + F.mse_loss(heatmaps, target_heatmaps)
+    assert np.isclose(field_loss(pafs, heatmaps, window, 0, 0.0).item(), plain.item())
 
 
 def test_corrupting_the_state_erases_only_the_chosen_person():

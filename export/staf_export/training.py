@@ -66,6 +66,7 @@ class TrainingConfig:
     image_mode_training_iterations: int = 5
     image_mode_iterations: int = 1  # k of a first frame at inference (the card's)
     recovery_probability: float = 0.0  # of a window: one frame's incoming state corrupted
+    foreground_weight: float = 0.0  # extra field-loss weight where the teacher sees a person
     teacher_scale: float = 1.0  # the teacher sees the frame this much larger
     crop_cells: tuple = (32, 40)  # a window's crop of the grid, (rows, columns)
     moved_frames: int = 8  # frames of a Video Mode augmentation sequence
@@ -519,9 +520,23 @@ def corrupt_state(pafs, heatmaps, tracks, rng):
     return pafs * mask, heatmaps * mask, kind
 
 
-def spatial_loss(step, window, first_iterations, recovery_probability, bptt_length, rng):
-    """Phase 1: L2 of every recurrent-stage output to the teacher's PAFs and heatmaps, averaged
-    over outputs. The first frame runs `first_iterations` times (Image Mode); each later frame
+def field_loss(pafs, heatmaps, window, t, foreground_weight):
+    """L2 of frame t's PAFs and heatmaps to the teacher's, each grid cell weighted 1 plus
+    `foreground_weight` times the teacher's strongest keypoint or PAF response there."""
+    target_pafs, target_heatmaps = window.pafs[t:t + 1], window.heatmaps[t:t + 1]
+    if not foreground_weight:
+        return F.mse_loss(pafs, target_pafs) + F.mse_loss(heatmaps, target_heatmaps)
+    response = torch.maximum(target_heatmaps[:, :-1].amax(1, keepdim=True),
+                             target_pafs.abs().amax(1, keepdim=True)).clamp(0, 1)
+    weight = 1 + foreground_weight * response
+    return ((pafs - target_pafs) ** 2 * weight).mean() \
+        + ((heatmaps - target_heatmaps) ** 2 * weight).mean()
+
+
+def spatial_loss(step, window, first_iterations, recovery_probability, bptt_length, rng,
+                 foreground_weight=0.0):
+    """Phase 1: L2 of every recurrent-stage output to the teacher's PAFs and heatmaps
+    (`field_loss`), averaged over outputs. The first frame runs `first_iterations` times (Image Mode); each later frame
     once, on the previous frame's output, corrupted at one random frame with the given
     probability."""
     corrupted_at = -1
@@ -538,8 +553,7 @@ def spatial_loss(step, window, first_iterations, recovery_probability, bptt_leng
             pafs, heatmaps = pafs.detach(), heatmaps.detach()
         for _ in range(first_iterations if t == 0 else 1):
             pafs, heatmaps = frame.recurrent(pafs, heatmaps)
-            total = total + F.mse_loss(pafs, window.pafs[t:t + 1]) \
-                + F.mse_loss(heatmaps, window.heatmaps[t:t + 1])
+            total = total + field_loss(pafs, heatmaps, window, t, foreground_weight)
             outputs += 1
     return total / outputs
 
@@ -570,7 +584,8 @@ def taf_loss(step, window, first_iterations, taf_width, bptt_length):
     return total / len(window.features)
 
 
-def joint_losses(step, window, taf_width, recovery_probability, bptt_length, rng):
+def joint_losses(step, window, taf_width, recovery_probability, bptt_length, rng,
+                 foreground_weight=0.0):
     """Model III, whose PAFs and TAFs come from one block: the mean field loss and the mean TAF
     loss (under its mask) of every frame, unrolled from a first frame as the exported step
     runs, with the same truncation and corruption as `spatial_loss`."""
@@ -594,8 +609,7 @@ def joint_losses(step, window, taf_width, recovery_probability, bptt_length, rng
         pafs, heatmaps, tafs = frame.fields_and_tafs(memories, pafs, heatmaps, tafs)
         memories = current_memories
         mask = window.taf_mask[t:t + 1]
-        fields = fields + F.mse_loss(pafs, window.pafs[t:t + 1]) \
-            + F.mse_loss(heatmaps, window.heatmaps[t:t + 1])
+        fields = fields + field_loss(pafs, heatmaps, window, t, foreground_weight)
         tafs_loss = tafs_loss + F.mse_loss(tafs * mask, targets[t:t + 1] * mask)
     return fields / len(window.features), tafs_loss / len(window.features)
 
@@ -664,9 +678,10 @@ def train(step, footage, config, log=print, held_out=()):
         if rng.random() < config.image_mode_share:
             window = sample_window(footage[int(rng.integers(len(footage)))], 1, config, rng)
             return spatial_loss(step, window, config.image_mode_training_iterations, 0,
-                                config.bptt_length, rng)
+                                config.bptt_length, rng, config.foreground_weight)
         return spatial_loss(step, video_window(), config.image_mode_iterations,
-                            config.recovery_probability, config.bptt_length, rng)
+                            config.recovery_probability, config.bptt_length, rng,
+                            config.foreground_weight)
 
     def taf_step(_):
         return taf_loss(step, video_window(), step.image_mode_iterations, config.taf_width,
@@ -674,7 +689,8 @@ def train(step, footage, config, log=print, held_out=()):
 
     def joint_step(_):
         return sum(joint_losses(step, video_window(), config.taf_width,
-                                config.recovery_probability, config.bptt_length, rng))
+                                config.recovery_probability, config.bptt_length, rng,
+                                config.foreground_weight))
 
     if step.model_type == "II":
         phases = [("spatial", "recurrent stage", [step.stages[1]], config.spatial_steps,

@@ -379,7 +379,9 @@ def framerate_section(figures):
         "kept frames. Its ids come from STAF's own tracker, which favours (a); MOTA also "
         "counts every disagreement in the poses themselves, which all three trackers share "
         "(compare AP), so the differences between trackers come mostly from id switches (and from "
-        "which small unmatched poses each one leaves unreported).",
+        "which small unmatched poses each one leaves unreported). vtest.avi's frames 0-299 "
+        "are training footage of the shipped Models II and III (`staf-train`); cam02.mp4 is "
+        "held out.",
         "",
         table(["clip", "frames", "pseudo-GT model", "height", "people per frame", "tracks"],
               gt_rows),
@@ -488,7 +490,8 @@ def identities_section(docs):
             "pseudo-ground-truth** (Model I-B tracked by the default tracker at full rate and "
             "height 576 for vtest.avi, 736 for the others; bench/framerate.py's), over frames "
             "0-299 of vtest.avi and all 100 frames of cam01.mp4 and cam02.mp4; id switches are "
-            "summed over the 15 PoseTrack joints.",
+            "summed over the 15 PoseTrack joints. vtest.avi's frames 0-299 and cam01.mp4 are "
+            "training footage of the shipped Models II and III; cam02.mp4 is held out.",
             "",
             table(["clip", "model", "tracker", "frames", "people per frame", "tracks",
                    "median track length", "id switches", "MOTA", "shot changes"],

@@ -156,6 +156,35 @@ def test_the_state_memory_gives_the_fields_of_the_concatenated_blocks(model_type
     assert tafs.abs().max() > 0.1  # the residual took part
 
 
+def test_staf_export_averages_the_weights_of_several_graphs(tmp_path):
+    from click.testing import CliRunner
+    from cli.export import main as staf_export
+
+    steps = [randomised(build_step("II", "B"), seed) for seed in (1, 2)]
+    paths = []
+    for number, step in enumerate(steps):
+        card = dict(model_card(step, training={"status": f"run {number}"}),
+                    measured={"engines": {"rows": [{"provider": "cpu", "precision": "fp32"}]}})
+        paths.append(export_step(step, tmp_path / f"run{number}.onnx", card))
+    result = CliRunner().invoke(staf_export, ["--from-model", str(paths[0]), "--from-model",
+                                              str(paths[1]), "-o", str(tmp_path / "mean.onnx")])
+    assert result.exit_code == 0, result.output
+    mean, card = step_from_graph(tmp_path / "mean.onnx")
+    first, second = (step.state_dict() for step in steps)
+    for name, value in mean.state_dict().items():
+        assert torch.allclose(value, (first[name] + second[name]) / 2, atol=1e-7), name
+    assert [run["training"]["status"] for run in card["training"]["averaged"]] == ["run 0",
+                                                                                    "run 1"]
+    assert "measured" not in card
+
+    other = export_step(build_step("II", "A"), tmp_path / "other.onnx",
+                        model_card(build_step("II", "A")))
+    result = CliRunner().invoke(staf_export, ["--from-model", str(paths[0]), "--from-model",
+                                              str(other), "-o", str(tmp_path / "bad.onnx")])
+    assert result.exit_code == 1 and "differs" in result.output and "topology" in result.output
+    assert len(result.output.strip().splitlines()) == 1 and not (tmp_path / "bad.onnx").exists()
+
+
 def test_a_graphs_weights_load_back_into_the_step(tmp_path):
     """staf-export --from-model rebuilds the step from a graph's weights, including the biases
     the exporter drops (all zero) or shares (equal values)."""

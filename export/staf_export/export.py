@@ -99,6 +99,28 @@ def step_from_graph(path):
     return step.eval(), card
 
 
+def average_of_graphs(paths, loaded):
+    """The StafStep whose every weight is the mean of the graphs' (a weight average: runs of
+    one model trained from the same start), and its card: the first graph's, with the runs'
+    training records and without measured figures, which the average has yet to earn.
+    `loaded`: each path's `step_from_graph`."""
+    step, card = loaded[0]
+    same = ("model_type", "topology", "skeleton", "recurrent_stage", "image_mode_iterations")
+    for path, (_, other) in zip(paths[1:], loaded[1:]):
+        differing = [key for key in same if other.get(key) != card.get(key)]
+        if differing:
+            raise ValueError(f"{path} differs from {paths[0]} in its {', '.join(differing)}")
+    weights = [other.state_dict() for other, _ in loaded]
+    step.load_state_dict({name: torch.stack([w[name] for w in weights]).mean(0)
+                          for name in weights[0]})
+    training = {"status": f"the weight average of {len(paths)} trained graphs",
+                "averaged": [{"file": Path(path).name, "sha256": sha256_of(path),
+                              "training": other["training"]}
+                             for path, (_, other) in zip(paths, loaded)]}
+    card = {key: value for key, value in card.items() if key != "measured"}
+    return step, dict(card, training=training)
+
+
 def model_slug(skeleton_name):
     """"COCO-18" -> "coco18", as the shipped files are named."""
     return "".join(c for c in skeleton_name.lower() if c.isalnum())

@@ -50,8 +50,9 @@ class TrainingConfig:
     model_type: str = "II"
     topology: str = "B"
     seed: int = 0
-    # The defaults are the shipped Model II-B's run (B of models/README.md's ablation): Image
-    # Mode and recovery augmentation are there to turn on, but did not pay at this budget.
+    # The defaults are run B of models/README.md's ablation, the first of the four runs whose
+    # weight average is the shipped Model II-B: Image Mode and recovery augmentation are there
+    # to turn on, but did not pay at this budget.
     spatial_steps: int = 1000  # phase 1: the recurrent stage
     taf_steps: int = 200  # phase 2: the TAF block on the student's own fields
     sequence_length: int = 8

@@ -537,9 +537,9 @@ def field_loss(pafs, heatmaps, window, t, foreground_weight):
 def spatial_loss(step, window, first_iterations, recovery_probability, bptt_length, rng,
                  foreground_weight=0.0):
     """Phase 1: L2 of every recurrent-stage output to the teacher's PAFs and heatmaps
-    (`field_loss`), averaged over outputs. The first frame runs `first_iterations` times (Image Mode); each later frame
-    once, on the previous frame's output, corrupted at one random frame with the given
-    probability."""
+    (`field_loss`), averaged over outputs. The first frame runs `first_iterations` times (Image
+    Mode); each later frame once, on the previous frame's output, corrupted at one random frame
+    with the given probability."""
     corrupted_at = -1
     if len(window.features) > 1 and rng.random() < recovery_probability:
         corrupted_at = int(rng.integers(1, len(window.features)))

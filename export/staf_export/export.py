@@ -114,7 +114,7 @@ def average_of_graphs(paths, loaded):
     step.load_state_dict({name: torch.stack([w[name] for w in weights]).mean(0)
                           for name in weights[0]})
     training = {"status": f"the weight average of {len(paths)} trained graphs",
-                "averaged": [{"file": Path(path).name, "sha256": sha256_of(path),
+                "averaged": [{"graph": Path(path).name, "sha256": sha256_of(path),
                               "training": other["training"]}
                              for path, (_, other) in zip(paths, loaded)]}
     card = {key: value for key, value in card.items() if key != "measured"}

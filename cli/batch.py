@@ -19,7 +19,7 @@ def _track_choices(name):
 @click.argument("inputs", nargs=-1, required=True)
 @click.option("-o", "--output-dir", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Folder for the outputs (one per video, named after it) and summary.json.")
-@click.option("--format", "output_format", type=click.Choice(staf_track.FORMATS),
+@click.option("--format", "output_format", type=click.Choice(_track_choices("output_format")),
               default="json", show_default=True, help="As staf-track's --format.")
 @click.option("--model", type=click.Path(dir_okay=False), default=None,
               help="STAF step graph (.onnx). Default: the shipped Model I-B.")
@@ -52,8 +52,10 @@ def main(inputs, output_dir, output_format, model, provider, precision, height, 
     not stop the others. OUTPUT_DIR/summary.json lists every input's status, frames, fps and
     error. Exit status: 0 when no video failed, 1 otherwise.
     """
+    from staf_deploy.atomic import OutputError
     from staf_deploy.batch import (
-        BatchInputError, TrackOptions, collect_inputs, output_names, read_summary, write_summary)
+        BatchInputError, collect_inputs, output_names, read_summary, write_summary)
+    from staf_deploy.pipeline import TrackOptions
 
     try:
         videos = collect_inputs(inputs)
@@ -77,18 +79,17 @@ def main(inputs, output_dir, output_format, model, provider, precision, height, 
             records[video] = {**before, "output": outputs[video]}
     failed_before = sum(record["status"] == "failed" for record in records.values())
     todo = [video for video in videos if video not in records]
-    options = TrackOptions(output_format=output_format, model=model, provider=provider,
-                           precision=precision, height=height, multi_scale=multi_scale,
-                           threads=cpus_per_task)
+    # onnxruntime's intra-op threads: the CPUs Ray gives each task.
+    options = TrackOptions(model=model, provider=provider, precision=precision, height=height,
+                           multi_scale=multi_scale, threads=cpus_per_task)
     if todo:
-        records.update(_run_on_ray(todo, outputs, options, workers, cpus_per_task, gpus_per_task,
-                                   address, quiet))
+        records.update(_run_on_ray(todo, outputs, output_format, options, workers, cpus_per_task,
+                                   gpus_per_task, address, quiet))
     ordered = [records[video] for video in videos]
     try:
         totals = write_summary(output_dir / "summary.json", ordered)
-    except OSError as error:
-        raise click.ClickException(f"cannot write {output_dir / 'summary.json'}: "
-                                   f"{error.strerror}") from None
+    except OutputError as error:
+        raise click.ClickException(str(error)) from None
     for record in ordered:
         if record["status"] == "failed":
             reason = record["error"]
@@ -103,7 +104,8 @@ def main(inputs, output_dir, output_format, model, provider, precision, height, 
     sys.exit(1 if totals["failed"] else 0)
 
 
-def _run_on_ray(videos, outputs, options, workers, cpus_per_task, gpus_per_task, address, quiet):
+def _run_on_ray(videos, outputs, output_format, options, workers, cpus_per_task, gpus_per_task,
+                address, quiet):
     try:
         import ray
     except ImportError:
@@ -130,7 +132,7 @@ def _run_on_ray(videos, outputs, options, workers, cpus_per_task, gpus_per_task,
         while queue or pending:
             while queue and len(pending) < workers:  # a bounded number in flight
                 video = queue.pop(0)
-                pending[task.remote(video, outputs[video], options)] = video
+                pending[task.remote(video, outputs[video], output_format, options)] = video
             (finished,), _ = ray.wait(list(pending), num_returns=1)
             video = pending.pop(finished)
             try:

@@ -12,11 +12,10 @@ from pathlib import Path
 
 import click
 
-FORMATS = ("json", "posetrack18", "openpose", "jsonl")
+from staf_deploy.atomic import STOP_SIGNALS
+from staf_deploy.formats import FORMATS
+
 MAX_HEIGHT = 2048
-# Each of these stops a run the same way: every output discarded, one line, exit 128 + signal.
-STOP_SIGNALS = [getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
-                if hasattr(signal, name)]
 
 
 class Stopped(KeyboardInterrupt):
@@ -71,7 +70,7 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
               help="Network input height in pixels (default: the model card's, 368).")
 @click.option("--multi-scale", is_flag=True,
               help="Average the fields at 2x, 1x and 0.5x the height (the paper's MS; ~5x slower).")
-@click.option("--format", "output_format", type=click.Choice(FORMATS), default="json",
+@click.option("--format", "output_format", type=click.Choice(list(FORMATS)), default="json",
               show_default=True, help="json: one document; posetrack18: COCO-style PoseTrack "
               "2018; openpose: one file per frame as OpenPose's --write_json; jsonl: a header "
               "line, then one line per frame, each written as soon as it is tracked.")
@@ -108,11 +107,11 @@ def main(video, output, model, provider, precision, height, multi_scale, output_
     if multi_scale and height is not None and 2 * height > MAX_HEIGHT:
         raise click.BadParameter(f"--multi-scale also runs at twice the height, so {height} "
                                  f"is too high: at most {MAX_HEIGHT // 2}", param_hint="'--height'")
+    from staf_deploy.atomic import OutputClosed, OutputError
     from staf_deploy.engines import EngineError
     from staf_deploy.live import is_live
     from staf_deploy.step import ModelError
     from staf_deploy.video import VideoError
-    from staf_deploy.writers import OutputClosed, OutputError
 
     live = is_live(video)
     if str(output) == "-" and output_format != "jsonl":
@@ -123,14 +122,15 @@ def main(video, output, model, provider, precision, height, multi_scale, output_
         raise click.UsageError("--duration applies to live sources only (use --max-frames)")
     try:
         with _stopping_on_signals():
+            options = track_options(model, provider, precision, height, multi_scale,
+                                    reacquire_seconds, no_shot_detection)
             if live:
-                summary = run_live(video, output, model, provider, precision, height,
-                                   multi_scale, output_format, render, max_frames, duration,
-                                   retry_for, reacquire_seconds, no_shot_detection, quiet)
+                summary = run_live(video, output, options, output_format=output_format,
+                                   render=render, max_frames=max_frames, duration=duration,
+                                   retry_for=retry_for, quiet=quiet)
             else:
-                summary = run(video, output, model, provider, precision, height, multi_scale,
-                              output_format, render, start, max_frames, reacquire_seconds,
-                              no_shot_detection, quiet)
+                summary = run(video, output, options, output_format=output_format,
+                              render=render, start=start, max_frames=max_frames, quiet=quiet)
     except OutputClosed:  # e.g. piped into `head`: not an error, nothing more to do
         summary = "stopped: the output was closed by its reader"
     except (ModelError, EngineError, VideoError, OutputError) as error:
@@ -174,46 +174,49 @@ def _stopping_on_signals():
             signal.signal(number, handler)
 
 
-def _make_tracker(model, provider, precision, height, multi_scale, reacquire_seconds,
+def track_options(model, provider, precision, height, multi_scale, reacquire_seconds,
                   no_shot_detection):
-    from dataclasses import replace
-
-    from staf_deploy.pipeline import Tracker
+    """The TrackOptions staf-track's options ask for."""
+    from staf_deploy.pipeline import TrackOptions
     from staf_deploy.tracks import TrackerOptions
 
-    options = TrackerOptions()
-    if reacquire_seconds is not None:
-        options = replace(options, reacquire_seconds=reacquire_seconds)
-    return Tracker(model, provider=provider, precision=precision, height=height,
-                   multi_scale=multi_scale, options=options, detect_shots=not no_shot_detection)
+    tracker = TrackerOptions() if reacquire_seconds is None else \
+        TrackerOptions(reacquire_seconds=reacquire_seconds)
+    return TrackOptions(model=model, provider=provider, precision=precision, height=height,
+                        multi_scale=multi_scale, detect_shots=not no_shot_detection,
+                        tracker=tracker)
 
 
-def run(video_path, output, model, provider, precision, height, multi_scale, output_format,
-        render, start, max_frames, reacquire_seconds, no_shot_detection, quiet):
+def _checking_for_stops(frames):
+    """`frames`, raising Stopped before the next one once a stop signal has come."""
+    for item in frames:
+        _raise_if_stopped()
+        yield item
+
+
+def run(video_path, output, options, *, output_format="json", render=None, start=0,
+        max_frames=None, quiet=False):
+    """Track a video file with a staf_deploy.pipeline.TrackOptions; the summary line."""
     from tqdm import tqdm
 
+    from staf_deploy.pipeline import Tracker
     from staf_deploy.prefetch import prefetched
     from staf_deploy.video import VideoError, open_video
 
-    _check_outputs(output, output_format, render, video_path, model)
+    _check_outputs(output, output_format, render, video_path, options.model)
     source = open_video(video_path)
-    tracker = _make_tracker(model, provider, precision, height, multi_scale, reacquire_seconds,
-                            no_shot_detection)
-
-    card = tracker.card
+    tracker = Tracker(options)
     remaining = max(source.frame_count - start, 0) or None
     total = min(filter(None, (remaining, max_frames)), default=None)
     people_per_frame, tracks, frames_done = [], set(), 0
     started = time.perf_counter()
     with contextlib.ExitStack() as outputs:
-        writer, overlay = _open_outputs(outputs, output_format, output, render, source, card)
+        writer, overlay = _open_outputs(outputs, output_format, output, render, source,
+                                        tracker.card)
         bar = tqdm(total=total, unit="frame", disable=quiet or not sys.stderr.isatty(),
                    desc=Path(video_path).name, dynamic_ncols=True)
-        tracker.reset()
-        frames = prefetched(source.frames(start=start, max_frames=max_frames))
-        for index, time_s, frame in frames:
-            _raise_if_stopped()
-            result = tracker.track_frame(frame, index, time_s)
+        frames = _checking_for_stops(prefetched(source.frames(start=start, max_frames=max_frames)))
+        for frame, result in tracker.track_with_frames(frames):
             writer.write(result)
             if overlay is not None:
                 overlay.write(frame, result)
@@ -236,33 +239,30 @@ def run(video_path, output, model, provider, precision, height, multi_scale, out
             + (f" and {render}" if render is not None else ""))
 
 
-def run_live(source_name, output, model, provider, precision, height, multi_scale, output_format,
-             render, max_frames, duration, retry_for, reacquire_seconds, no_shot_detection,
-             quiet):
+def run_live(source_name, output, options, *, output_format="json", render=None,
+             max_frames=None, duration=None, retry_for=10.0, quiet=False):
     """Track a camera or stream: the newest frame each time; the summary says what was dropped."""
     from tqdm import tqdm
 
+    from staf_deploy.atomic import OutputClosed
     from staf_deploy.live import open_live
-    from staf_deploy.writers import OutputClosed
+    from staf_deploy.pipeline import Tracker
 
-    _check_outputs(output, output_format, render, None, model)
-    tracker = _make_tracker(model, provider, precision, height, multi_scale, reacquire_seconds,
-                            no_shot_detection)
+    _check_outputs(output, output_format, render, None, options.model)
+    tracker = Tracker(options)
     source = open_live(source_name, retry_for=retry_for)  # after the model: streams wait for no one
-    card = tracker.card
     tracks, frames_done, ended = set(), 0, None
     started = time.perf_counter()
     with contextlib.ExitStack() as outputs:
-        writer, overlay = _open_outputs(outputs, output_format, output, render, source, card)
+        writer, overlay = _open_outputs(outputs, output_format, output, render, source,
+                                        tracker.card)
         bar = tqdm(total=max_frames, unit="frame", disable=quiet or not sys.stderr.isatty(),
                    desc=source_name, dynamic_ncols=True)
-        tracker.reset()
         frames = source.frames(max_frames=max_frames, duration=duration)
         try:
-            for index, time_s, frame in frames:
-                _raise_if_stopped()  # a stop signal ends a live run as Ctrl-C does
-                result = tracker.track_frame(frame, index, time_s)
-                result.wall_time = source.wall_start + time_s
+            # A stop signal ends a live run as Ctrl-C does.
+            for frame, result in tracker.track_with_frames(_checking_for_stops(frames)):
+                result.wall_time = source.wall_start + result.time
                 writer.write(result)
                 if overlay is not None:
                     overlay.write(frame, result)
@@ -291,7 +291,7 @@ def _check_outputs(output, output_format, render, video_path, model):
     """Every check on -o and --render that can be made before any work (OutputError)."""
     import onnxruntime
 
-    from staf_deploy.writers import check_distinct, check_writable
+    from staf_deploy.atomic import check_distinct, check_writable
     from staf_models import DEFAULT_MODEL
 
     onnxruntime.set_default_logger_severity(4)  # its errors come as exceptions, told in one line
@@ -309,15 +309,15 @@ def _check_outputs(output, output_format, render, video_path, model):
 def _open_outputs(outputs, output_format, output, render, source, card):
     """The tracks writer and the overlay writer (or None), each in the ExitStack `outputs` as
     soon as it exists, so that a later failure discards it."""
+    from staf_deploy.formats import make_writer
     from staf_deploy.render import OverlayWriter
-    from staf_deploy.writers import make_writer
 
-    model_info = {"name": card["name"], "type": card["model_type"], "topology": card["topology"]}
+    skeleton = card.raw["skeleton"]
     writer = outputs.enter_context(
-        make_writer(output_format, output, source.info(), model_info, card["skeleton"]))
+        make_writer(output_format, output, source.info(), card.model_info, skeleton))
     overlay = outputs.enter_context(
         OverlayWriter(render, source.fps or 25.0, source.width, source.height,
-                      card["skeleton"])) if render is not None else None
+                      skeleton)) if render is not None else None
     return writer, overlay
 
 

@@ -3,7 +3,7 @@
 
 def __getattr__(name):
     # Lazy, so that `import staf_deploy.skeletons` stays free of onnxruntime and numba.
-    if name == "Tracker":
-        from .pipeline import Tracker
-        return Tracker
+    if name in ("Tracker", "TrackOptions"):
+        from . import pipeline
+        return getattr(pipeline, name)
     raise AttributeError(name)

@@ -17,8 +17,8 @@ MIN_PIXELS = 16  # a part smaller than this (in source pixels) is not described
 
 
 def part_keypoints(skeleton):
-    """{part: keypoint indices} for the parts this skeleton has."""
-    names = skeleton["keypoints"]
+    """{part: keypoint indices} for the parts a staf_deploy.card.Skeleton has."""
+    names = skeleton.keypoints
     return {part: [names.index(n) for n in members if n in names] for part, members in PARTS.items()}
 
 

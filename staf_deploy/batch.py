@@ -10,10 +10,7 @@ import hashlib
 import json
 import os
 import shutil
-import tempfile
 import time
-import uuid
-from dataclasses import dataclass, field
 from urllib.parse import urlparse
 
 VIDEO_EXTENSIONS = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv",
@@ -24,19 +21,6 @@ OUTPUT_EXTENSIONS = {"json": ".json", "posetrack18": ".json", "jsonl": ".jsonl",
 
 class BatchInputError(Exception):
     """An input argument names nothing to track; one line meant for the user."""
-
-
-@dataclass
-class TrackOptions:
-    """What every task is told: staf-track's model and output options."""
-    output_format: str = "json"
-    model: str | None = None
-    provider: str = "auto"
-    precision: str = "auto"
-    height: int | None = None
-    multi_scale: bool = False
-    threads: int = 1  # onnxruntime intra-op threads: the CPUs Ray gives the task
-    tracker: dict = field(default_factory=dict)  # further Tracker() keyword arguments
 
 
 def is_url(name):
@@ -105,13 +89,14 @@ def _stem(name):
     return os.path.splitext(os.path.basename(path.rstrip("/")))[0] or "stream"
 
 
-def track_one(video, output, options):
-    """Track one video into `output`; a result record for the summary, never an exception."""
+def track_one(video, output, output_format, options):
+    """Track one video into `output` in `output_format` with a staf_deploy.pipeline.TrackOptions;
+    a result record for the summary, never an exception."""
     started = time.perf_counter()
     record = {"input": video, "output": output, "status": "failed", "frames": 0,
               "seconds": 0.0, "fps": None, "error": None}
     try:
-        record["frames"] = _track_to(video, output, options)
+        record["frames"] = _track_to(video, output, output_format, options)
         record["status"] = "done"
     except Exception as error:  # noqa: BLE001 -- one video's failure must not stop the others
         record["error"] = _one_line(error)
@@ -124,7 +109,7 @@ def track_one(video, output, options):
 def _one_line(error):
     from .step import ModelError
     from .video import VideoError
-    from .writers import OutputError
+    from .atomic import OutputError
 
     text = str(error).strip().splitlines()[0] if str(error).strip() else ""
     if isinstance(error, (ModelError, VideoError, OutputError)):
@@ -132,32 +117,32 @@ def _one_line(error):
     return f"{type(error).__name__}: {text}" if text else type(error).__name__
 
 
-def _track_to(video, output, options):
+def _track_to(video, output, output_format, options):
+    from .atomic import AtomicOutput
+    from .formats import make_writer
     from .pipeline import Tracker
     from .video import VideoError, open_video
-    from .writers import make_writer
 
     source = open_video(video)
-    tracker = Tracker(options.model, provider=options.provider, precision=options.precision,
-                      height=options.height, multi_scale=options.multi_scale,
-                      threads=options.threads, **options.tracker)
+    tracker = Tracker(options)
     card = tracker.card
-    model_info = {"name": card["name"], "type": card["model_type"], "topology": card["topology"]}
     parent, name = os.path.split(os.path.abspath(output))
     _remove_stale_partials(parent, name)
-    temporary = os.path.join(parent, f".{name}.batch-{uuid.uuid4().hex[:8]}{os.path.splitext(name)[1]}")
+    # Whole or not at all, even in a format that is written as it goes (JSON Lines).
+    whole = AtomicOutput(output, directory=output_format == "openpose")
     frames = 0
     try:
-        with make_writer(options.output_format, temporary, source.info(), model_info,
-                         card["skeleton"]) as writer:
-            for index, time_s, frame in source.frames():
-                writer.write(tracker.track_frame(frame, index, time_s))
+        with make_writer(output_format, whole.temp_path, source.info(), card.model_info,
+                         card.raw["skeleton"]) as writer:
+            for result in tracker.track(source.frames()):
+                writer.write(result)
                 frames += 1
             if frames == 0:
                 raise VideoError(f"{video}: no frame could be read")
-        os.replace(temporary, output)
-    finally:
-        _remove(temporary)
+    except BaseException:
+        whole.discard()
+        raise
+    whole.commit()
     return frames
 
 
@@ -184,19 +169,11 @@ def read_summary(path):
 
 
 def write_summary(path, records):
-    """The summary JSON, atomically: totals, then one record per input."""
+    """The summary JSON, atomically (else OutputError): totals, then one record per input."""
+    from .atomic import write_atomically
+
     totals = {status: sum(r["status"] == status for r in records)
               for status in ("done", "skipped", "failed")}
     totals["frames"] = sum(r["frames"] or 0 for r in records)
-    text = json.dumps({"totals": totals, "videos": records}, indent=1) + "\n"
-    fd, temporary = tempfile.mkstemp(prefix=".summary.", dir=os.path.dirname(os.path.abspath(path)))
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as file:
-            file.write(text)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)  # mkstemp's file is private; a summary is not
-        os.replace(temporary, path)
-    finally:
-        _remove(temporary)
+    write_atomically(path, json.dumps({"totals": totals, "videos": records}, indent=1) + "\n")
     return totals

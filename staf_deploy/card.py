@@ -2,10 +2,14 @@
 
 staf-export writes the card as JSON into the ONNX metadata under CARD_KEY. The runtime reads
 nothing about a model from anywhere else, so every key it uses is checked here before the first
-frame, and the graph's actual outputs are checked against the card on the first frame.
+frame (and the card becomes a ModelCard), and the graph's actual outputs are checked against the
+card on the first frame.
 """
 
 import json
+from dataclasses import dataclass
+
+import numpy as np
 
 CARD_KEY = "staf_card"
 CARD_FORMAT = "staf-step/1"
@@ -17,23 +21,93 @@ class CardError(ValueError):
     """The model card is missing, malformed, or does not match the graph (one line)."""
 
 
-def read_card(metadata, input_names, output_names):
-    """The checked card from an ONNX model's custom metadata map and its tensor names."""
+def _pairs_array(pairs):
+    array = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    array.flags.writeable = False
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class Skeleton:
+    """The keypoints a model finds and the limbs its PAFs join them by."""
+    keypoints: tuple  # names, in the heatmap channels' order
+    limbs: np.ndarray  # (L, 2) int64 keypoint numbers (read-only)
+    paf_channels: np.ndarray  # (L, 2) int64: limb l's PAF is in channels paf_channels[l]
+    posetrack18_map: tuple  # per PoseTrack 2018 slot, the keypoint number in it, or -1
+
+    @classmethod
+    def from_dict(cls, skeleton):
+        """From a skeleton dictionary, as a model card and staf_deploy.skeletons hold it."""
+        return cls(keypoints=tuple(skeleton["keypoints"]), limbs=_pairs_array(skeleton["limbs"]),
+                   paf_channels=_pairs_array(skeleton["paf_channels"]),
+                   posetrack18_map=tuple(skeleton["posetrack18_map"]))
+
+
+@dataclass(frozen=True)
+class StateSpec:
+    """One recurrent state tensor: fed as `input`, handed back as `output` for the next frame."""
+    input: str
+    output: str
+    shape: tuple  # positive sizes, or "H/<stride>", "W/<stride>" for the grid's
+
+
+@dataclass(frozen=True, eq=False)
+class ModelCard:
+    """A checked model card. `raw` is the card as stored, for provenance and for what takes its
+    JSON form (the output writers take raw["skeleton"])."""
+    name: str
+    model_type: str  # "I", "II" or "III"
+    topology: str  # the TAF topology, "A", "B" or "C"
+    skeleton: Skeleton
+    taf_links: np.ndarray  # (T, 2) int64 (keypoint at t-1, keypoint at t); link i in TAF channels 2i, 2i+1
+    stride: int
+    default_height: int
+    state: tuple  # StateSpec per recurrent state tensor
+    outputs: dict  # field name -> [1, channels, "H/<stride>", "W/<stride>"]
+    raw: dict
+
+    @classmethod
+    def from_json(cls, text):
+        """The card from its JSON text, checked by check_card."""
+        return cls.from_dict(parse_card(text))
+
+    @classmethod
+    def from_dict(cls, card):
+        """From a card already checked by check_card."""
+        return cls(name=card["name"], model_type=card["model_type"], topology=card["topology"],
+                   skeleton=Skeleton.from_dict(card["skeleton"]),
+                   taf_links=_pairs_array(card["taf_links"]), stride=card["stride"],
+                   default_height=card["default_height"],
+                   state=tuple(StateSpec(spec["input"], spec["output"], tuple(spec["shape"]))
+                               for spec in card["state"]),
+                   outputs={name: list(card["outputs"][name]) for name in FIELD_NAMES}, raw=card)
+
+    @property
+    def model_info(self):
+        """What the output writers say about the model: its name, type and topology."""
+        return {"name": self.name, "type": self.model_type, "topology": self.topology}
+
+
+def read_card(metadata):
+    """The checked ModelCard from an ONNX model's custom metadata map."""
     if CARD_KEY not in metadata:
         raise CardError(f"not a STAF step graph (no '{CARD_KEY}' model card in its metadata; "
                         "make one with staf-export)")
-    card = parse_card(metadata[CARD_KEY])
+    return ModelCard.from_json(metadata[CARD_KEY])
+
+
+def check_tensors(card, input_names, output_names):
+    """Raise CardError unless the graph has the tensors its ModelCard names."""
     missing = [name for name in ("image",) if name not in input_names]
     missing += [name for name in FIELD_NAMES if name not in output_names]
-    missing += [f"{spec['input']}->{spec['output']}" for spec in card["state"]
-                if spec["input"] not in input_names or spec["output"] not in output_names]
+    missing += [f"{spec.input}->{spec.output}" for spec in card.state
+                if spec.input not in input_names or spec.output not in output_names]
     if missing:
         raise CardError(f"not a STAF step graph (missing {', '.join(missing)})")
-    return card
 
 
 def parse_card(text):
-    """The card from its JSON text, checked by check_card."""
+    """The card's dictionary from its JSON text, checked by check_card."""
     try:
         card = json.loads(text)
     except (ValueError, RecursionError) as error:
@@ -111,12 +185,17 @@ def check_card(card):
         "'measured.engines.rows' must list objects with a provider and a precision")
 
 
+def grid_sizes(card, grid):
+    """{"H/<stride>": rows, "W/<stride>": columns}: the card's symbolic sizes on a grid."""
+    return {f"H/{card.stride}": grid[0], f"W/{card.stride}": grid[1]}
+
+
 def check_outputs(card, shapes, grid):
     """Raise CardError unless the shapes the graph gave on a (rows, columns) grid, for the
-    fields and then each state output in the card's order, are those the card promises."""
-    sizes = {f"H/{card['stride']}": grid[0], f"W/{card['stride']}": grid[1]}
-    promised = [(name, card["outputs"][name]) for name in FIELD_NAMES]
-    promised += [(spec["output"], spec["shape"]) for spec in card["state"]]
+    fields and then each state output in the card's order, are those the ModelCard promises."""
+    sizes = grid_sizes(card, grid)
+    promised = [(name, card.outputs[name]) for name in FIELD_NAMES]
+    promised += [(spec.output, spec.shape) for spec in card.state]
     for (name, shape), actual in zip(promised, shapes):
         expected, actual = [sizes.get(d, d) for d in shape], list(actual)
         if actual != expected:

@@ -1,49 +1,73 @@
 """frames -> network step -> fields -> poses -> tracks: the public tracking API.
 
-    from staf_deploy import Tracker
-    for result in Tracker("model.onnx").track(frames):   # frames: BGR arrays or (index, time, BGR)
-        for person in result.people:
+    from staf_deploy import Tracker, TrackOptions
+    for result in Tracker(TrackOptions(model="model.onnx")).track(frames):  # BGR arrays or
+        for person in result.people:                                      # (index, time, BGR)
             print(result.index, person.id, person.keypoints)
 """
+
+import time as clock
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from .appearance import describe, part_keypoints
-from .poses import Decoder, DecoderOptions
+from .poses import Decoder, DecoderOptions, Poses
 from .results import FrameResult, Person
 from .step import NetworkStep
-from .tracks import PoseTracker, TrackerOptions
+from .tracks import Detections, PoseTracker, TrackerOptions
 from .video import ShotChangeDetector
+
+ASSUMED_FPS = 25.0  # the clock's rate where frames come without times that move on
+
+
+@dataclass(frozen=True)
+class TrackOptions:
+    """Everything a tracking run is told; staf-track, staf-batch and bench build one.
+
+    model: path of a STAF step graph (None: the shipped Model I-B).
+    provider, precision: the engine (staf_deploy.engines); "auto" takes the fastest one that
+    passed its accuracy check in the model card and is installed here.
+    height: network input height (None: the model card's); multi_scale also runs 2x and 0.5x
+    that height and averages the fields (the paper's MS: 736, 368, 184).
+    threads: onnxruntime intra-op threads (0: its default).
+    detect_shots: reset the recurrent state at a detected shot change (the tracklets are kept
+    for re-identification by looks, unless tracker.keep_tracks_at_shot_change is False).
+    reidentify_by_appearance: describe each person's looks (colour histograms) for the
+    tracker to re-identify lost tracklets by.
+    tracker, decoder: the tracker's and the decoder's thresholds.
+    """
+    model: str | Path | None = None
+    provider: str = "auto"
+    precision: str = "auto"
+    height: int | None = None
+    multi_scale: bool = False
+    threads: int = 0
+    detect_shots: bool = True
+    reidentify_by_appearance: bool = True
+    tracker: TrackerOptions = field(default_factory=TrackerOptions)
+    decoder: DecoderOptions = field(default_factory=DecoderOptions)
 
 
 class Tracker:
-    """Tracks everyone's pose through a video with one STAF step model.
+    """Tracks everyone's pose through a video with one STAF step model (see TrackOptions)."""
 
-    model: path of a STAF step graph (default: the shipped Model I-B).
-    provider, precision: the engine (staf_deploy.engines); "auto" takes the fastest one that
-    passed its accuracy check in the model card and is installed here.
-    height: network input height (default: the model card's); multi_scale also runs 2x and
-    0.5x that height and averages the fields (the paper's MS: 736, 368, 184).
-    options, decoder_options: the tracker's and the decoder's thresholds.
-    detect_shots: reset the recurrent state at a detected shot change (the tracklets are kept
-    for re-identification by looks, unless options.keep_tracks_at_shot_change is False).
-    """
-
-    def __init__(self, model=None, provider="auto", precision="auto", height=None,
-                 multi_scale=False, options=None, detect_shots=True, threads=0,
-                 decoder_options=None):
+    def __init__(self, options=TrackOptions()):
+        self.options = options
+        model = options.model
         if model is None:
             from staf_models import DEFAULT_MODEL
             model = DEFAULT_MODEL
-        self.network = NetworkStep(model, provider=provider, precision=precision, height=height,
-                                   multi_scale=multi_scale, threads=threads)
+        self.network = NetworkStep(model, provider=options.provider, precision=options.precision,
+                                   height=options.height, multi_scale=options.multi_scale,
+                                   threads=options.threads)
         self.card = self.network.card
-        skeleton, stride = self.card["skeleton"], self.card["stride"]
-        self.decoder = Decoder(skeleton, stride, decoder_options or DecoderOptions())
-        self.options = options or TrackerOptions()
-        self.poses = PoseTracker(skeleton, self.card["taf_links"], stride, self.options)
-        self.appearance_parts = part_keypoints(skeleton)
-        self.shots = ShotChangeDetector() if detect_shots else None
+        self.decoder = Decoder.from_card(self.card, options.decoder)
+        self.poses = PoseTracker.from_card(self.card, options.tracker)
+        self.appearance_parts = part_keypoints(self.card.skeleton) \
+            if options.reidentify_by_appearance else None
+        self.shots = ShotChangeDetector() if options.detect_shots else None
         self.shot_changes = 0
         self._clock = None
         self._first_of_shot = True
@@ -57,12 +81,18 @@ class Tracker:
             self.shots.reset()
 
     def track(self, frames, fps=0.0):
-        """Yield a FrameResult per frame; frames are BGR arrays or (index, time, BGR) tuples."""
+        """Yield a FrameResult per frame; frames are BGR arrays or (index, time, BGR) tuples
+        (arrays are timed at `fps`, or not at all where it is 0)."""
+        for _, result in self.track_with_frames(frames, fps):
+            yield result
+
+    def track_with_frames(self, frames, fps=0.0):
+        """As track, each result with its frame: (BGR frame, FrameResult). The one frame loop."""
         self.reset()
         for position, item in enumerate(frames):
             index, time, frame = item if isinstance(item, tuple) else \
                 (position, position / fps if fps else 0.0, item)
-            yield self.track_frame(frame, index, time)
+            yield frame, self.track_frame(frame, index, time)
 
     def shot_change(self):
         """Start a new shot: forget the recurrent state; the tracker keeps or drops its tracklets."""
@@ -74,26 +104,41 @@ class Tracker:
     def track_frame(self, frame, index=0, time=0.0):
         if self.shots is not None and self.shots.update(frame):
             self.shot_change()
-        # The tracker's clock: the frame's time, or frames at its assumed rate where the time
-        # does not move on (frames given without times).
+        # The tracker's clock: the frame's time, or frames at ASSUMED_FPS where the time does
+        # not move on (frames given without times).
         if self._clock is None or time > self._clock:
             self._clock = time
         else:
-            self._clock += 1.0 / PoseTracker.ASSUMED_FPS
+            self._clock += 1.0 / ASSUMED_FPS
+        timings = {}
+        started = clock.perf_counter()
         fields = self.network(frame)
+        started = _lap(timings, "network", started)
         # The first frame of a shot has no previous frame for its TAFs to link from.
         tafs = None if self._first_of_shot else fields.tafs
         self._first_of_shot = False
-        poses = self.decoder(fields.heatmaps, fields.pafs,
-                             reweigh=None if tafs is None else self.poses.transitivity(tafs))
+        poses = self.decoder(fields.heatmaps, fields.pafs, tafs, self.poses.previous_poses())
         keypoints = fields.to_source(poses.keypoints)
         # Sub-pixel peaks next to the padding can land a fraction past the frame's edge.
         np.clip(keypoints[..., 0], 0, frame.shape[1] - 1, out=keypoints[..., 0])
         np.clip(keypoints[..., 1], 0, frame.shape[0] - 1, out=keypoints[..., 1])
-        looks = describe(frame, keypoints, self.appearance_parts) \
-            if self.options.reidentify_by_appearance else None
-        tracked = self.poses.step(poses.keypoints, poses.scores, tafs, self._clock, looks)
+        started = _lap(timings, "decode", started)
+        looks = None
+        if self.appearance_parts is not None:
+            looks = describe(frame, keypoints, self.appearance_parts)
+            started = _lap(timings, "appearance", started)
+        tracked = self.poses.update(Detections(poses.keypoints, poses.scores, looks), tafs,
+                                    self._clock)
+        _lap(timings, "track", started)
         # A person too small to start a tracklet and matched to none (id -1) is not reported.
         people = [Person(id=int(i), score=float(s), keypoints=k.astype(np.float32))
                   for i, s, k in zip(tracked.ids, tracked.scores, keypoints) if i >= 0]
-        return FrameResult(index=index, time=time, people=people)
+        return FrameResult(index=index, time=time, people=people,
+                           detections=Poses(keypoints, poses.scores), timings=timings)
+
+
+def _lap(timings, stage, started):
+    """Record the seconds since `started` as `stage`'s; the time now, for the next stage."""
+    now = clock.perf_counter()
+    timings[stage] = now - started
+    return now

@@ -11,7 +11,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from staf_deploy.kernels import find_peaks, score_limb_pairs
+from staf_deploy.kernels import find_peaks, score_limb_pairs, score_segments
 
 
 class LimbCandidates(NamedTuple):
@@ -96,13 +96,18 @@ def _assemble_greedy(order, cand_limb, cand_a, cand_b, cand_score, limb_a, limb_
     return members[:count], total[:count], alive[:count]
 
 
-def assemble_poses(peaks, candidates, limbs, num_keypoints, *, min_parts, min_person_score):
+def assemble_poses(peaks, candidates, limbs, num_keypoints, *, min_parts, min_person_score,
+                   person_score):
     """People from scored limb candidates, strongest candidate first. A person is kept with at
-    least `min_parts` keypoints and a score of at least `min_person_score`, where the score is
-    OpenPose's (sum of keypoint confidences + sum of limb scores) / number of keypoints.
+    least `min_parts` keypoints and an OpenPose score of at least `min_person_score`: (sum of
+    keypoint confidences + sum of limb scores) / number of keypoints found.
+
+    Each person's score is, with person_score "keypoints", the sum of its keypoint confidences
+    over the skeleton's keypoints, so that a whole person outranks a confident fragment; with
+    "openpose", the OpenPose score.
 
     Returns keypoints (N, K, 3) float32 [x, y, confidence], zeros where missing, and scores (N,)
-    float32, strongest person first.
+    float32, highest score first.
     """
     limbs = np.asarray(limbs, dtype=np.int64).reshape(-1, 2)
     order = np.argsort(-candidates.score, kind="stable")
@@ -111,20 +116,24 @@ def assemble_poses(peaks, candidates, limbs, num_keypoints, *, min_parts, min_pe
         candidates.score.astype(np.float64), limbs[:, 0], limbs[:, 1],
         peaks[:, 2].astype(np.float64), num_keypoints)
     parts = (members >= 0).sum(axis=1)
-    scores = total / np.maximum(parts, 1)
-    keep = alive & (parts >= min_parts) & (scores >= min_person_score)
-    members, scores = members[keep], scores[keep]
-    strongest_first = np.argsort(-scores, kind="stable")
-    members, scores = members[strongest_first], scores[strongest_first]
+    openpose_scores = total / np.maximum(parts, 1)
+    keep = alive & (parts >= min_parts) & (openpose_scores >= min_person_score)
+    members = members[keep]
     keypoints = np.zeros((len(members), num_keypoints, 3), dtype=np.float32)
     found = members >= 0
     keypoints[found] = peaks[members[found], :3]
-    return keypoints, scores.astype(np.float32)
+    if person_score == "openpose":
+        scores = openpose_scores[keep]
+    else:
+        scores = keypoints[:, :, 2].sum(axis=1, dtype=np.float64) / num_keypoints
+    strongest_first = np.argsort(-scores, kind="stable")
+    return keypoints[strongest_first], scores[strongest_first].astype(np.float32)
 
 
 @dataclass(frozen=True)
 class DecoderOptions:
-    """Every threshold of the decoder."""
+    """Every threshold of the decoder. The defaults are those that scored best against human
+    labels (python -m bench labelled); openpose() gives OpenPose's."""
 
     # Peaks: heatmap value a keypoint must exceed (OpenPose: 0.05).
     keypoint_threshold: float = 0.05
@@ -133,48 +142,114 @@ class DecoderOptions:
     paf_threshold: float = 0.05
     paf_min_fraction: float = 0.8
     # Pairs of peaks further apart than this fraction of the grid's height are not scored as a
-    # limb: the longest limbs (neck to hip, thigh, shin) are under a third of a person's height,
-    # so only a person much taller than the picture has longer ones. In a crowd such pairs are
-    # most of the decoder's work.
+    # limb. A person filling the picture has thighs and shins of up to half its height; in a
+    # crowd such pairs are most of the decoder's work.
     max_limb_length: float = 0.35
     # A person needs min_parts keypoints and a mean score (OpenPose's: keypoint confidences plus
     # limb scores, over keypoints) of min_person_score (OpenPose: 3, 0.4).
     min_parts: int = 3
     min_person_score: float = 0.4
+    # The score a person is reported and ranked by: "keypoints" (the sum of its keypoint
+    # confidences over the skeleton's keypoints) or "openpose" (the mean score above).
+    person_score: str = "openpose"
+    # Transitivity (the paper's Eq. for L^{t,n}): a candidate limb k -> k' gets the score
+    # (1 - alpha) * TAF(K_k of tracklet n at t-1 -> K_k' at t) + alpha * PAF(K_k -> K_k' at t),
+    # n being the tracklet whose keypoint k at t-1 lies within transitivity_radius of the
+    # candidate's K_k (for a TAF link k' -> k the roles swap). Needs the topology to hold such a
+    # link (B or C). alpha = 1 is PAF only, i.e. off, the default: on vtest.avi with Model I it
+    # added id switches (docs/tracker_switches.json).
+    transitivity_alpha: float = 1.0
+    transitivity_radius: float = 2.0
+
+    @classmethod
+    def openpose(cls):
+        """OpenPose's PAF fraction (0.8) and person score, with limbs of up to 0.35 of the
+        grid's height."""
+        return cls(paf_min_fraction=0.8, max_limb_length=0.35, person_score="openpose")
 
 
 class Poses(NamedTuple):
-    """One frame's decoded people, strongest first, in grid coordinates."""
+    """One frame's people, strongest first: the decoder's in grid coordinates, a FrameResult's
+    `detections` in source-frame pixels."""
     keypoints: np.ndarray  # (N, K, 3) float32 [x, y, confidence], zeros where missing
     scores: np.ndarray     # (N,) float32
 
 
 class Decoder:
-    """Fields -> poses for one skeleton at one network stride (both from the model card).
+    """Fields -> poses for one skeleton (a staf_deploy.card.Skeleton) at one network stride;
+    `taf_links` (T, 2), as a ModelCard's, are needed for transitivity only."""
 
-    `reweigh`, if given to a call, takes and returns the scored LimbCandidates with the peaks,
-    before assembly: the tracker's hook for transitivity.
-    """
-
-    def __init__(self, skeleton, stride, options=DecoderOptions()):
+    def __init__(self, skeleton, stride, options=DecoderOptions(), taf_links=()):
         self.skeleton = skeleton
         self.stride = stride
         self.options = options
-        self.num_keypoints = len(skeleton["keypoints"])
-        self.limbs = np.asarray(skeleton["limbs"], dtype=np.int64).reshape(-1, 2)
-        self.paf_channels = np.asarray(skeleton["paf_channels"], dtype=np.int64).reshape(-1, 2)
+        self.num_keypoints = len(skeleton.keypoints)
+        links = np.asarray(taf_links, dtype=np.int64).reshape(-1, 2)
+        self.link_from = links[:, 0]
+        # For transitivity: per limb (a, b), the TAF link a -> b and the link b -> a, or -1.
+        link_index = {(int(a), int(b)): i for i, (a, b) in enumerate(links)}
+        self.limb_forward_link = np.array(
+            [link_index.get((int(a), int(b)), -1) for a, b in skeleton.limbs], dtype=np.int64)
+        self.limb_backward_link = np.array(
+            [link_index.get((int(b), int(a)), -1) for a, b in skeleton.limbs], dtype=np.int64)
 
-    def __call__(self, heatmaps, pafs, reweigh=None):
-        """heatmaps (K+1, h, w), PAFs (2*limbs, h, w) at grid resolution -> Poses."""
+    @classmethod
+    def from_card(cls, card, options=DecoderOptions()):
+        """The decoder for a staf_deploy.card.ModelCard's skeleton, stride and TAF links."""
+        return cls(card.skeleton, card.stride, options, card.taf_links)
+
+    def __call__(self, heatmaps, pafs, tafs=None, previous=None):
+        """heatmaps (K+1, h, w), PAFs (2*limbs, h, w) at grid resolution -> Poses.
+
+        For transitivity (off unless options.transitivity_alpha < 1), this frame's TAFs
+        (2*links, h, w) and `previous`, the poses (M, K, 3) of the people tracked in the frame
+        before (as PoseTracker.previous_poses gives them), much as OpenPifPaf's decoders take
+        initial annotations; either None on the first frame of a shot.
+        """
         options = self.options
         peaks, offsets = peaks_by_keypoint(heatmaps, self.num_keypoints, options.keypoint_threshold)
         candidates = limb_candidates(
-            peaks, offsets, pafs, self.limbs, self.paf_channels, stride=self.stride,
-            paf_threshold=options.paf_threshold, paf_min_fraction=options.paf_min_fraction,
+            peaks, offsets, pafs, self.skeleton.limbs, self.skeleton.paf_channels,
+            stride=self.stride, paf_threshold=options.paf_threshold,
+            paf_min_fraction=options.paf_min_fraction,
             max_length=options.max_limb_length * heatmaps.shape[1])
-        if reweigh is not None:
-            candidates = reweigh(candidates, peaks)
+        if options.transitivity_alpha < 1.0 and tafs is not None and previous is not None \
+                and len(previous) and len(candidates.score):
+            candidates = self._reweigh_by_transitivity(
+                candidates, peaks, np.ascontiguousarray(tafs, dtype=np.float32), previous)
         keypoints, scores = assemble_poses(
-            peaks, candidates, self.limbs, self.num_keypoints,
-            min_parts=options.min_parts, min_person_score=options.min_person_score)
+            peaks, candidates, self.skeleton.limbs, self.num_keypoints,
+            min_parts=options.min_parts, min_person_score=options.min_person_score,
+            person_score=options.person_score)
         return Poses(keypoints, scores)
+
+    def _reweigh_by_transitivity(self, candidates, peaks, tafs, previous):
+        alpha, radius = self.options.transitivity_alpha, self.options.transitivity_radius
+        # The previous person whose same keypoint is nearest each peak, within the radius.
+        peak_keypoint = peaks[:, 3].astype(np.int64)
+        previous_at_peak = previous[:, peak_keypoint]  # (M, P, 3)
+        distance = np.hypot(previous_at_peak[..., 0] - peaks[:, 0],
+                            previous_at_peak[..., 1] - peaks[:, 1])
+        distance[previous_at_peak[..., 2] <= 0] = np.inf
+        nearest = distance.argmin(axis=0)
+        owned = distance[nearest, np.arange(len(peaks))] <= radius
+
+        forward = self.limb_forward_link[candidates.limb]
+        backward = self.limb_backward_link[candidates.limb]
+        use_forward = (forward >= 0) & owned[candidates.peak_a]
+        use_backward = ~use_forward & (backward >= 0) & owned[candidates.peak_b]
+        link = np.where(use_forward, forward, backward)
+        source_peak = np.where(use_forward, candidates.peak_a, candidates.peak_b)
+        target_peak = np.where(use_forward, candidates.peak_b, candidates.peak_a)
+        has_path = use_forward | use_backward
+        if not has_path.any():
+            return candidates
+        link, source_peak, target_peak = link[has_path], source_peak[has_path], target_peak[has_path]
+        starts = previous[nearest[source_peak], self.link_from[link], :2]
+        # Every sample counts (no early exit), so the threshold does not matter here.
+        taf_scores, _ = score_segments(
+            tafs, np.ascontiguousarray(starts), peaks[target_peak, :2],
+            2 * link, 2 * link + 1, float(self.stride), 0.0, 0.0)
+        score = candidates.score.copy()
+        score[has_path] = (1.0 - alpha) * taf_scores + alpha * score[has_path]
+        return candidates._replace(score=score)

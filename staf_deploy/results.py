@@ -26,5 +26,11 @@ class Person:
 class FrameResult:
     index: int  # frame number in the video, counting from 0
     time: float  # seconds from the start of the video
-    people: list = field(default_factory=list)  # list[Person]
+    people: list = field(default_factory=list)  # list[Person]: the tracked people reported
     wall_time: float | None = None  # Unix seconds when a live frame was captured; None for files
+    # Every person the decoder found, tracked or not (a staf_deploy.poses.Poses: keypoints
+    # (N, K, 3) float32 in source-frame pixels, scores (N,)); people are those of them given an id.
+    detections: object = None
+    # Seconds each stage took on this frame: "network", "decode", "track", and "appearance"
+    # where appearances were computed.
+    timings: dict = field(default_factory=dict)

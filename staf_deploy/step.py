@@ -15,7 +15,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .card import CARD_KEY, FIELD_NAMES, CardError, check_outputs, parse_card, read_card
+from .card import (FIELD_NAMES, CardError, ModelCard, check_outputs, check_tensors, grid_sizes,
+                   read_card)
 from .engines import choose_engine, session_arguments
 from .onnx_metadata import NotProtobuf, read_metadata
 
@@ -45,8 +46,10 @@ class Fields:
         return out
 
 
-def open_session(path, providers=("CPUExecutionProvider",), options=None):
-    """An onnxruntime session over a STAF step graph, and its model card, checked."""
+def open_session(path, providers=("CPUExecutionProvider",), options=None, card=None):
+    """An onnxruntime session over a STAF step graph, and its ModelCard, checked against the
+    graph's tensors; `card` is the card already read from the file's bytes (see read_model_card),
+    or None to read it from the session."""
     import onnxruntime as ort
 
     path = Path(path)
@@ -59,30 +62,34 @@ def open_session(path, providers=("CPUExecutionProvider",), options=None):
                                        providers=list(providers) if providers else None)
     except Exception as error:  # onnxruntime raises several unrelated types for bad files
         raise ModelError(f"{path}: not an ONNX model ({str(error).splitlines()[0][:120]})")
-    return session, validate_card(path, session)
-
-
-def card_before_session(path):
-    """The card as the file's bytes give it, to choose the engine before any session exists;
-    {} where it cannot be read (open_session then says why in one line)."""
     try:
-        return parse_card(read_metadata(path)[CARD_KEY])
-    except (OSError, NotProtobuf, KeyError, UnicodeDecodeError, CardError):
-        return {}
-
-
-def open_engine_session(path, engine, threads=0):
-    with session_arguments(engine, threads) as (options, providers):
-        return open_session(path, providers, options)
-
-
-def validate_card(path, session):
-    try:
-        return read_card(session.get_modelmeta().custom_metadata_map,
-                         [i.name for i in session.get_inputs()],
-                         [o.name for o in session.get_outputs()])
+        if isinstance(card, CardError):
+            raise card
+        if card is None:
+            card = read_card(session.get_modelmeta().custom_metadata_map)
+        check_tensors(card, [i.name for i in session.get_inputs()],
+                      [o.name for o in session.get_outputs()])
     except CardError as error:
         raise ModelError(f"{path}: {error}") from None
+    return session, card
+
+
+def read_model_card(path):
+    """The ModelCard from the file's bytes, to choose the engine before any session exists.
+    Where they do not give one, the card's problem (a CardError), or None where the file is no
+    protobuf at all: open_session then says what is wrong in one line, after the checks on the
+    file itself."""
+    try:
+        return read_card(read_metadata(path))
+    except CardError as error:
+        return error
+    except (OSError, NotProtobuf, UnicodeDecodeError):
+        return None
+
+
+def open_engine_session(path, engine, threads=0, card=None):
+    with session_arguments(engine, threads) as (options, providers):
+        return open_session(path, providers, options, card)
 
 
 def network_input_size(frame_height, frame_width, height, stride):
@@ -119,12 +126,14 @@ class NetworkStep:
 
     def __init__(self, model_path, provider="auto", precision="auto", height=None,
                  multi_scale=False, threads=0):
-        self.engine = choose_engine(card_before_session(model_path), provider, precision)
+        card = read_model_card(model_path)
+        self.engine = choose_engine(card.raw if isinstance(card, ModelCard) else {}, provider,
+                                    precision)
         self.model_path = model_path
-        self.session, self.card = open_engine_session(model_path, self.engine, threads)
+        self.session, self.card = open_engine_session(model_path, self.engine, threads, card)
         self.device = "cuda" if self.engine.provider == "cuda" else "cpu"
-        self.stride = self.card["stride"]
-        base = height or self.card["default_height"]
+        self.stride = self.card.stride
+        base = height or self.card.default_height
         self.heights = [2 * base, base, base // 2] if multi_scale else [base]
         self.states = [None] * len(self.heights)
         self.sizes_run = set()
@@ -180,12 +189,12 @@ class NetworkStep:
     def _run(self, image, state):
         binding = self.session.io_binding()
         binding.bind_cpu_input("image", image)
-        for spec, value in zip(self.card["state"], state):
-            binding.bind_ortvalue_input(spec["input"], value)
+        for spec, value in zip(self.card.state, state):
+            binding.bind_ortvalue_input(spec.input, value)
         for name in FIELD_NAMES:
             binding.bind_output(name, "cpu")
-        for spec in self.card["state"]:
-            binding.bind_output(spec["output"], self.device)  # stays on the device under CUDA
+        for spec in self.card.state:
+            binding.bind_output(spec.output, self.device)  # stays on the device under CUDA
         try:
             self.session.run_with_iobinding(binding)
         except Exception as error:  # onnxruntime's own error types (out of memory among them)
@@ -201,10 +210,10 @@ class NetworkStep:
 
 
 def zero_state(card, grid):
-    """The all-zero state of a first frame, one array per card["state"] entry, for a grid."""
-    sizes = {f"H/{card['stride']}": grid[0], f"W/{card['stride']}": grid[1]}
-    return [np.zeros([sizes.get(dim, dim) for dim in spec["shape"]], dtype=np.float32)
-            for spec in card["state"]]
+    """The all-zero state of a first frame, one array per card.state entry, for a grid."""
+    sizes = grid_sizes(card, grid)
+    return [np.zeros([sizes.get(dim, dim) for dim in spec.shape], dtype=np.float32)
+            for spec in card.state]
 
 
 def resize_channels(field, size):

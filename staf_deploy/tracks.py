@@ -9,7 +9,8 @@ histograms of torso and legs, staf_deploy.appearance). A tracklet unseen for lon
 time in seconds.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import NamedTuple
 
 import numpy as np
 
@@ -51,24 +52,16 @@ class TrackerOptions:
     reidentify_distance: float = 3.0
     reidentify_min_keypoints: int = 3
     reidentify_spread: float = 0.5
-    # Re-identification by looks, for tracklets lost for a frame or more: a person whose
-    # appearance similarity (Bhattacharyya coefficient of the colour histograms, 1 = same) is at
-    # least appearance_similarity and who is within appearance_reach tracklet heights per second
-    # lost (plus one height) of where the tracklet was last seen.
-    reidentify_by_appearance: bool = True
+    # Re-identification by looks (when the pipeline computes appearances), for tracklets lost
+    # for a frame or more: a person whose appearance similarity (Bhattacharyya coefficient of
+    # the colour histograms, 1 = same) is at least appearance_similarity and who is within
+    # appearance_reach tracklet heights per second lost (plus one height) of where the tracklet
+    # was last seen.
     appearance_similarity: float = 0.85
     appearance_reach: float = 1.5
     # At a shot change the recurrent state is reset. Keep the tracklets (True) for
     # re-identification by looks only (positions mean nothing after a true cut), or drop them.
     keep_tracks_at_shot_change: bool = True
-    # Transitivity (the paper's Eq. for L^{t,n}): a candidate limb k -> k' gets the score
-    # (1 - alpha) * TAF(K_k of tracklet n at t-1 -> K_k' at t) + alpha * PAF(K_k -> K_k' at t),
-    # n being the tracklet whose keypoint k at t-1 lies within transitivity_radius of the
-    # candidate's K_k (for a TAF link k' -> k the roles swap). Needs the topology to hold such a
-    # link (B or C). alpha = 1 is PAF only, i.e. off, the default: on vtest.avi with Model I it
-    # added id switches (docs/tracker_switches.json).
-    transitivity_alpha: float = 1.0
-    transitivity_radius: float = 2.0
 
 
 def _boxes(poses):
@@ -94,6 +87,13 @@ def _centres(poses):
     return np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], axis=1)
 
 
+class Detections(NamedTuple):
+    """One frame's decoded people, the tracker's input."""
+    keypoints: np.ndarray  # (N, K, 3) float32 [x_grid, y_grid, confidence], zeros where missing
+    scores: np.ndarray  # (N,) float32
+    appearance: np.ndarray | None = None  # (N, parts, bins) from staf_deploy.appearance.describe
+
+
 @dataclass
 class TrackedPoses:
     """One frame's tracked people, strongest first."""
@@ -102,121 +102,117 @@ class TrackedPoses:
     scores: np.ndarray     # (N,) float32
 
 
+@dataclass
+class Tracklets:
+    """Every tracklet's state, one row per tracklet in each array."""
+    ids: np.ndarray  # (M,) int64
+    poses: np.ndarray  # (M, K, 3) float32: the last pose, remembered keypoints moved on
+    age: np.ndarray  # (M, K) int64: frames since each keypoint was seen
+    velocity: np.ndarray  # (M, 2) float32 grid cells per frame
+    missing: np.ndarray  # (M,) int64 frames since last matched
+    last_seen: np.ndarray  # (M,) float64 seconds
+    height: np.ndarray  # (M,) float32 of the last pose's keypoint box (at least 1)
+    size: np.ndarray  # (M,) float32 larger side of that box
+    after_cut: np.ndarray  # (M,) bool: last seen before the latest shot change
+    looks: np.ndarray | None  # (M, parts, bins) float32 once appearances come; None until then
+
+    @classmethod
+    def new(cls, ids, poses, time, looks=None):
+        """Tracklets starting now from these poses (N, K, 3)."""
+        count, num_keypoints = poses.shape[:2]
+        height, size = _extents(poses)
+        return cls(ids=np.asarray(ids, np.int64), poses=poses,
+                   age=np.zeros((count, num_keypoints), np.int64),
+                   velocity=np.zeros((count, 2), np.float32), missing=np.zeros(count, np.int64),
+                   last_seen=np.full(count, time, np.float64), height=height, size=size,
+                   after_cut=np.zeros(count, bool), looks=looks)
+
+    def __len__(self):
+        return len(self.ids)
+
+    def select(self, rows):
+        """The tracklets at `rows` (a boolean mask or indices)."""
+        return Tracklets(**{name: None if value is None else value[rows]
+                            for name, value in self._arrays()})
+
+    def concatenate(self, other):
+        """These tracklets, then `other`'s; looks that one side lacks are zeros."""
+        def joined(mine, theirs):
+            if mine is None and theirs is None:
+                return None
+            if mine is None:
+                mine = np.zeros((len(self), *theirs.shape[1:]), theirs.dtype)
+            if theirs is None:
+                theirs = np.zeros((len(other), *mine.shape[1:]), mine.dtype)
+            return np.concatenate([mine, theirs])
+        return Tracklets(**{name: joined(value, getattr(other, name))
+                            for name, value in self._arrays()})
+
+    def _arrays(self):
+        return [(field.name, getattr(self, field.name)) for field in fields(self)]
+
+
 class PoseTracker:
     """Online identities for decoded poses, carried by the TAFs and re-acquired after a gap.
 
     `taf_links` lists (keypoint at t-1, keypoint at t) per TAF link, link i in TAF channels
     (2i, 2i+1), as `staf_deploy.skeletons.taf_links` makes them; `stride` is the network's (the
     line integral's sample count is taken in input pixels). Both come from the model card.
+    The caller (staf_deploy.pipeline) owns the clock and says when a shot changes.
     """
 
-    ASSUMED_FPS = 25.0  # the clock when step() is given no time
-
-    def __init__(self, skeleton, taf_links, stride, options=TrackerOptions()):
+    def __init__(self, num_keypoints, taf_links, stride, options=TrackerOptions()):
         self.options = options
         self.stride = stride
-        self.num_keypoints = len(skeleton["keypoints"])
-        self.limbs = np.asarray(skeleton["limbs"], dtype=np.int64).reshape(-1, 2)
+        self.num_keypoints = num_keypoints
         links = np.asarray(taf_links, dtype=np.int64).reshape(-1, 2)
         self.link_from, self.link_to = links[:, 0], links[:, 1]
-        self.link_channels = np.stack([2 * np.arange(len(links)), 2 * np.arange(len(links)) + 1], 1)
-        # For transitivity: per limb (a, b), the TAF link a -> b and the link b -> a, or -1.
-        link_index = {(int(a), int(b)): i for i, (a, b) in enumerate(links)}
-        self.limb_forward_link = np.array([link_index.get((int(a), int(b)), -1) for a, b in self.limbs])
-        self.limb_backward_link = np.array([link_index.get((int(b), int(a)), -1) for a, b in self.limbs])
         self.next_id = 0
         self.reset()
+
+    @classmethod
+    def from_card(cls, card, options=TrackerOptions()):
+        """The tracker for a staf_deploy.card.ModelCard's skeleton, TAF links and stride."""
+        return cls(len(card.skeleton.keypoints), card.taf_links, card.stride, options)
 
     def reset(self):
         """Forget every tracklet (a new video). Ids keep counting up, so an id is never reused
         within one tracker."""
-        self.frames_seen = 0
-        self.track_ids = np.zeros(0, dtype=np.int64)
-        self.track_poses = np.zeros((0, self.num_keypoints, 3), dtype=np.float32)
-        self.track_age = np.zeros((0, self.num_keypoints), dtype=np.int64)
-        self.track_velocity = np.zeros((0, 2), dtype=np.float32)
-        self.track_missing = np.zeros(0, dtype=np.int64)  # frames since last matched
-        self.track_last_seen = np.zeros(0, dtype=np.float64)  # seconds
-        self.track_height = np.zeros(0, dtype=np.float32)
-        self.track_size = np.zeros(0, dtype=np.float32)
-        self.track_looks = None  # (M, parts, bins) once a step has brought appearances
-        self.track_after_cut = np.zeros(0, dtype=bool)
+        self.tracks = Tracklets.new([], np.zeros((0, self.num_keypoints, 3), np.float32), 0.0)
 
     def shot_change(self):
         """A new shot starts: TAFs and positions no longer link to the tracklets. They are kept
         for re-identification by looks, or dropped (options.keep_tracks_at_shot_change)."""
         if not self.options.keep_tracks_at_shot_change:
-            last_id = self.next_id
             self.reset()
-            self.next_id = last_id
             return
-        self.track_after_cut[:] = True
-        self.track_velocity[:] = 0.0
+        self.tracks.after_cut[:] = True
+        self.tracks.velocity[:] = 0.0
 
-    def transitivity(self, tafs):
-        """The decoder's reweigh hook for this frame's TAFs, or None when transitivity is off."""
-        if self.options.transitivity_alpha >= 1.0 or not self._recent().any():
-            return None
-        tafs = np.ascontiguousarray(tafs, dtype=np.float32)
-        return lambda candidates, peaks: self._reweigh_by_transitivity(candidates, peaks, tafs)
+    def previous_poses(self):
+        """(M, K, 3) poses of the tracklets matched in the last frame of this shot: the
+        decoder's input for transitivity."""
+        tracks = self.tracks
+        return tracks.poses[(tracks.missing == 0) & ~tracks.after_cut]
 
-    def step(self, keypoints, scores, tafs, time=None, appearance=None):
-        """Identities for one frame's poses: keypoints (N, K, 3) and scores (N,) from the
-        decoder, TAFs (2*links, h, w) float32 at grid resolution (None: the first frame of a
-        shot, nothing to link to), time in seconds (None: frames at ASSUMED_FPS), appearance
-        (N, parts, bins) from staf_deploy.appearance.describe, or None."""
-        if time is None:
-            time = self.frames_seen / self.ASSUMED_FPS
-        self.frames_seen += 1
-        if appearance is not None and self.track_looks is None:
-            self.track_looks = np.zeros((len(self.track_ids), *appearance.shape[1:]), np.float32)
-        ids = self._associate(keypoints, tafs, time, appearance)
-        return TrackedPoses(ids=ids, keypoints=keypoints, scores=scores)
+    def update(self, detections, tafs, time):
+        """Identities for one frame's Detections: TAFs (2*links, h, w) at grid resolution (None
+        on the first frame of a shot: nothing to link to), time in seconds."""
+        appearance = detections.appearance
+        if appearance is not None and self.tracks.looks is None:
+            self.tracks.looks = np.zeros((len(self.tracks), *appearance.shape[1:]), np.float32)
+        ids = self._associate(detections.keypoints, tafs, time, appearance)
+        return TrackedPoses(ids=ids, keypoints=detections.keypoints, scores=detections.scores)
 
     def _recent(self):
         """Tracklets TAFs may link to: seen within keypoint_memory frames, in this shot."""
-        return (self.track_missing <= self.options.keypoint_memory) & ~self.track_after_cut
-
-    def _reweigh_by_transitivity(self, candidates, peaks, tafs):
-        alpha, options = self.options.transitivity_alpha, self.options
-        recent = (self.track_missing == 0) & ~self.track_after_cut
-        previous = self.track_poses[recent]
-        if len(previous) == 0 or len(candidates.score) == 0:
-            return candidates
-        # The tracklet whose same keypoint at t-1 is nearest each peak, within the radius.
-        peak_keypoint = peaks[:, 3].astype(np.int64)
-        previous_at_peak = previous[:, peak_keypoint]  # (M, P, 3)
-        distance = np.hypot(previous_at_peak[..., 0] - peaks[:, 0],
-                            previous_at_peak[..., 1] - peaks[:, 1])
-        distance[previous_at_peak[..., 2] <= 0] = np.inf
-        nearest = distance.argmin(axis=0)
-        owned = distance[nearest, np.arange(len(peaks))] <= options.transitivity_radius
-
-        forward = self.limb_forward_link[candidates.limb]
-        backward = self.limb_backward_link[candidates.limb]
-        use_forward = (forward >= 0) & owned[candidates.peak_a]
-        use_backward = ~use_forward & (backward >= 0) & owned[candidates.peak_b]
-        link = np.where(use_forward, forward, backward)
-        source_peak = np.where(use_forward, candidates.peak_a, candidates.peak_b)
-        target_peak = np.where(use_forward, candidates.peak_b, candidates.peak_a)
-        has_path = use_forward | use_backward
-        if not has_path.any():
-            return candidates
-        link, source_peak, target_peak = link[has_path], source_peak[has_path], target_peak[has_path]
-        starts = previous[nearest[source_peak], self.link_from[link], :2]
-        taf_scores, _ = score_segments(
-            tafs, np.ascontiguousarray(starts), peaks[target_peak, :2],
-            self.link_channels[link, 0], self.link_channels[link, 1],
-            float(self.stride), float(options.taf_threshold), 0.0)
-        score = candidates.score.copy()
-        score[has_path] = (1.0 - alpha) * taf_scores + alpha * score[has_path]
-        return candidates._replace(score=score)
+        return (self.tracks.missing <= self.options.keypoint_memory) & ~self.tracks.after_cut
 
     def _links(self, keypoints, tafs, linkable):
         """The TAF links that pass, from each linkable tracklet's last pose to each person:
         (track, person, link, score) arrays."""
         options = self.options
-        previous = self.track_poses
+        previous = self.tracks.poses
         # Only pairs whose boxes come within the search margin can be linked: keeps the cost
         # linear in the number of people instead of quadratic.
         before, now = _boxes(previous), _boxes(keypoints)
@@ -227,7 +223,7 @@ class PoseTracker:
             & (now[None, :, 0] <= before[:, None, 2] + margin)
             & (before[:, None, 1] - margin <= now[None, :, 3])
             & (now[None, :, 1] <= before[:, None, 3] + margin))
-        reach = options.max_link_length * self.track_size[near_track] + options.link_slack
+        reach = options.max_link_length * self.tracks.size[near_track] + options.link_slack
         pair, link, values = score_pose_links(
             tafs, previous, np.ascontiguousarray(keypoints, dtype=np.float32), near_track,
             near_person, self.link_from, self.link_to, reach, float(self.stride),
@@ -237,7 +233,7 @@ class PoseTracker:
     def _vote(self, keypoints, tafs):
         """Each keypoint of each person votes for the tracklet its best TAF link comes from.
         Returns (N, M) vote counts and summed winning scores."""
-        num_tracks, num_people = len(self.track_ids), len(keypoints)
+        num_tracks, num_people = len(self.tracks.ids), len(keypoints)
         votes = np.zeros((num_people, num_tracks), dtype=np.int64)
         score_sum = np.zeros((num_people, num_tracks), dtype=np.float64)
         track, person, link, values = self._links(keypoints, tafs, self._recent())
@@ -255,19 +251,19 @@ class PoseTracker:
         """Distance-gated matches of unclaimed persons to unclaimed tracklets of this shot."""
         options = self.options
         free_people = np.flatnonzero(person_track < 0)
-        free_tracks = np.flatnonzero(~claimed & ~self.track_after_cut)
+        free_tracks = np.flatnonzero(~claimed & ~self.tracks.after_cut)
         if len(free_people) == 0 or len(free_tracks) == 0:
             return
-        tracks, people = self.track_poses[free_tracks], keypoints[free_people]
-        steps = (self.track_missing[free_tracks] + 1)[:, None, None]
-        predicted = tracks[:, :, :2] + steps * self.track_velocity[free_tracks][:, None, :]
+        tracks, people = self.tracks.poses[free_tracks], keypoints[free_people]
+        steps = (self.tracks.missing[free_tracks] + 1)[:, None, None]
+        predicted = tracks[:, :, :2] + steps * self.tracks.velocity[free_tracks][:, None, :]
         shared = (tracks[:, None, :, 2] > 0) & (people[None, :, :, 2] > 0)
         distance = np.linalg.norm(predicted[:, None] - people[None, :, :, :2], axis=-1)
         num_shared = shared.sum(axis=-1)
         mean_distance = np.where(shared, distance, 0.0).sum(axis=-1) / np.maximum(num_shared, 1)
-        lost_for = time - self.track_last_seen[free_tracks]
+        lost_for = time - self.tracks.last_seen[free_tracks]
         gate = options.reidentify_distance + options.reidentify_spread * \
-            self.track_height[free_tracks] * np.maximum(lost_for, 0.0)
+            self.tracks.height[free_tracks] * np.maximum(lost_for, 0.0)
         acceptable = (num_shared >= options.reidentify_min_keypoints) & (
             mean_distance <= gate[:, None])
         # Pairs sharing too few keypoints (mean distance 0 by the division) must not sort first.
@@ -278,16 +274,16 @@ class PoseTracker:
         """Appearance matches of unclaimed persons to tracklets lost for a frame or more."""
         options = self.options
         free_people = np.flatnonzero(person_track < 0)
-        lost = (self.track_missing >= 1) | self.track_after_cut
+        lost = (self.tracks.missing >= 1) | self.tracks.after_cut
         free_tracks = np.flatnonzero(~claimed & lost)
         if len(free_people) == 0 or len(free_tracks) == 0:
             return
-        alike = similarity(self.track_looks[free_tracks], appearance[free_people])  # (T, P)
-        moved = np.linalg.norm(self._track_centres[free_tracks][:, None]
+        alike = similarity(self.tracks.looks[free_tracks], appearance[free_people])  # (T, P)
+        moved = np.linalg.norm(_centres(self.tracks.poses)[free_tracks][:, None]
                                - _centres(keypoints[free_people])[None], axis=-1)
-        lost_for = time - self.track_last_seen[free_tracks]
-        reach = self.track_height[free_tracks] * (1.0 + options.appearance_reach * lost_for)
-        within = (moved <= reach[:, None]) | self.track_after_cut[free_tracks][:, None]
+        lost_for = time - self.tracks.last_seen[free_tracks]
+        reach = self.tracks.height[free_tracks] * (1.0 + options.appearance_reach * lost_for)
+        within = (moved <= reach[:, None]) | self.tracks.after_cut[free_tracks][:, None]
         acceptable = within & (alike >= options.appearance_similarity)
         self._greedy(np.where(acceptable, -alike, np.inf), acceptable, free_tracks, free_people,
                      person_track, claimed)
@@ -308,7 +304,7 @@ class PoseTracker:
     def _associate(self, keypoints, tafs, time, appearance):
         """Track ids for this frame's persons; updates the tracklets."""
         options = self.options
-        num_people, num_tracks = len(keypoints), len(self.track_ids)
+        num_people, num_tracks = len(keypoints), len(self.tracks.ids)
         person_track = np.full(num_people, -1, dtype=np.int64)
         claimed = np.zeros(num_tracks, dtype=bool)
         if num_people and num_tracks:
@@ -321,12 +317,12 @@ class PoseTracker:
                         claimed[track[i]] = True
             if options.reidentify_by_distance:
                 self._reidentify(keypoints, person_track, claimed, time)
-            if options.reidentify_by_appearance and appearance is not None:
+            if appearance is not None:
                 self._reidentify_by_looks(keypoints, appearance, person_track, claimed, time)
 
         ids = np.full(num_people, -1, dtype=np.int64)
         matched = person_track >= 0
-        ids[matched] = self.track_ids[person_track[matched]]
+        ids[matched] = self.tracks.ids[person_track[matched]]
         self._update_matched(keypoints, person_track, matched, time, appearance)
 
         keypoint_counts = (keypoints[:, :, 2] > 0).sum(axis=1)
@@ -334,69 +330,46 @@ class PoseTracker:
         ids[newcomers] = np.arange(self.next_id, self.next_id + len(newcomers))
         self.next_id += len(newcomers)
 
-        self.track_missing[~claimed] += 1
-        kept = claimed | (time - self.track_last_seen <= options.reacquire_seconds)
+        self.tracks.missing[~claimed] += 1
+        kept = claimed | (time - self.tracks.last_seen <= options.reacquire_seconds)
         if options.reacquire_seconds <= 0:
             kept = claimed
-        self._keep_and_add(kept, ids[newcomers], keypoints[newcomers], time,
-                           None if appearance is None else appearance[newcomers])
+        if len(newcomers) or not kept.all():
+            self.tracks = self.tracks.select(kept).concatenate(Tracklets.new(
+                ids[newcomers], keypoints[newcomers], time,
+                None if appearance is None else appearance[newcomers]))
         return ids
-
-    def _keep_and_add(self, kept, new_ids, new_poses, time, new_looks):
-        count = len(new_ids)
-        if count == 0 and kept.all():
-            return
-        self.track_ids = np.concatenate([self.track_ids[kept], new_ids])
-        self.track_poses = np.concatenate([self.track_poses[kept], new_poses])
-        self.track_age = np.concatenate(
-            [self.track_age[kept], np.zeros((count, self.num_keypoints), np.int64)])
-        self.track_velocity = np.concatenate(
-            [self.track_velocity[kept], np.zeros((count, 2), np.float32)])
-        self.track_missing = np.concatenate([self.track_missing[kept], np.zeros(count, np.int64)])
-        self.track_last_seen = np.concatenate([self.track_last_seen[kept], np.full(count, time)])
-        heights, sizes = _extents(new_poses)
-        self.track_height = np.concatenate([self.track_height[kept], heights])
-        self.track_size = np.concatenate([self.track_size[kept], sizes])
-        self.track_after_cut = np.concatenate([self.track_after_cut[kept], np.zeros(count, bool)])
-        if self.track_looks is not None:
-            looks = new_looks if new_looks is not None else \
-                np.zeros((count, *self.track_looks.shape[1:]), np.float32)
-            self.track_looks = np.concatenate([self.track_looks[kept], looks])
-
-    @property
-    def _track_centres(self):
-        return _centres(self.track_poses)
 
     def _update_matched(self, keypoints, person_track, matched, time, appearance):
         """A matched tracklet takes the person's keypoints; the ones not seen now are remembered,
         moved on at the tracklet's velocity, for up to keypoint_memory frames (for
         re-identification after a partial occlusion). Its looks are a running average."""
-        tracks = person_track[matched]
+        rows = person_track[matched]
         new_poses = keypoints[matched]
-        old_poses = self.track_poses[tracks]
+        old_poses = self.tracks.poses[rows]
         seen_now = new_poses[:, :, 2] > 0
-        shared = (old_poses[:, :, 2] > 0) & seen_now & ~self.track_after_cut[tracks][:, None]
+        shared = (old_poses[:, :, 2] > 0) & seen_now & ~self.tracks.after_cut[rows][:, None]
         num_shared = shared.sum(axis=1)
         displacement = np.where(shared[..., None], new_poses[:, :, :2] - old_poses[:, :, :2], 0.0)
-        steps = (self.track_missing[tracks] + 1)[:, None]
+        steps = (self.tracks.missing[rows] + 1)[:, None]
         velocity = np.where(num_shared[:, None] > 0,
                             displacement.sum(axis=1) / np.maximum(num_shared, 1)[:, None] / steps,
-                            self.track_velocity[tracks])
+                            self.tracks.velocity[rows])
         remembered = old_poses.copy()
         remembered[:, :, :2] += steps[:, :, None] * velocity[:, None, :]
-        age = self.track_age[tracks] + steps
-        remembered[(age > self.options.keypoint_memory) | self.track_after_cut[tracks][:, None]] = 0.0
-        self.track_poses[tracks] = np.where(seen_now[..., None], new_poses, remembered)
-        self.track_age[tracks] = np.where(seen_now, 0, age)
-        self.track_velocity[tracks] = velocity
-        self.track_missing[tracks] = 0
-        self.track_last_seen[tracks] = time
-        self.track_height[tracks], self.track_size[tracks] = _extents(new_poses)
-        self.track_after_cut[tracks] = False
-        if appearance is not None and len(tracks):
+        age = self.tracks.age[rows] + steps
+        remembered[(age > self.options.keypoint_memory) | self.tracks.after_cut[rows][:, None]] = 0.0
+        self.tracks.poses[rows] = np.where(seen_now[..., None], new_poses, remembered)
+        self.tracks.age[rows] = np.where(seen_now, 0, age)
+        self.tracks.velocity[rows] = velocity
+        self.tracks.missing[rows] = 0
+        self.tracks.last_seen[rows] = time
+        self.tracks.height[rows], self.tracks.size[rows] = _extents(new_poses)
+        self.tracks.after_cut[rows] = False
+        if appearance is not None and len(rows):
             new_looks = appearance[matched]
-            old_looks = self.track_looks[tracks]
+            old_looks = self.tracks.looks[rows]
             seen = new_looks.sum(axis=-1, keepdims=True) > 0
             known = old_looks.sum(axis=-1, keepdims=True) > 0
-            self.track_looks[tracks] = np.where(
+            self.tracks.looks[rows] = np.where(
                 seen, np.where(known, 0.8 * old_looks + 0.2 * new_looks, new_looks), old_looks)

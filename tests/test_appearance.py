@@ -3,10 +3,11 @@
 import numpy as np
 
 from staf_deploy.appearance import BINS, describe, part_keypoints, similarity
+from staf_deploy.card import Skeleton
 from staf_deploy.skeletons import SKELETONS
 
 SKELETON = SKELETONS["COCO-18"]
-PARTS = part_keypoints(SKELETON)
+PARTS = part_keypoints(Skeleton.from_dict(SKELETON))
 
 
 def person_at(x, top=20, height=120):

@@ -107,7 +107,7 @@ def test_shipped_cards_record_the_accuracy_check():
     """Every shipped model's card carries bench/precision_check.py's rows, the CPU provider in
     fp32 (the reference) among them, and a row that passed is within the stated tolerance."""
     for path in sorted(MODELS_DIR.glob("*.onnx")):
-        record = NetworkStep(path, provider="cpu").card["measured"]["engines"]
+        record = NetworkStep(path, provider="cpu").card.raw["measured"]["engines"]
         rows = {(r["provider"], r["precision"]): r for r in record["rows"]}
         reference = rows[("cpu", "fp32")]
         assert reference["passed"], path.name

@@ -10,7 +10,7 @@ import pytest
 import oracle_sequences as oracle
 import synthetic_footage as synthetic
 from conftest import SHARED_DATA
-from staf_deploy.pipeline import Tracker
+from staf_deploy.pipeline import TrackOptions, Tracker
 from tiny_step import make_step_graph
 
 CAM01, CAM02 = SHARED_DATA / "cam01.mp4", SHARED_DATA / "cam02.mp4"
@@ -35,7 +35,7 @@ def frames_from(path, count):
 
 def test_keypoints_come_back_in_source_pixels_through_the_padding(one_walker):
     poses, graph = one_walker
-    tracker = Tracker(graph, provider="cpu", height=FRAME_HW[0])
+    tracker = Tracker(TrackOptions(model=graph, provider="cpu", height=FRAME_HW[0]))
     frames = [np.full((*FRAME_HW, 3), 90, np.uint8)] * 5
     results = list(tracker.track(frames, fps=25.0))
     assert [r.index for r in results] == list(range(5))
@@ -50,7 +50,8 @@ def test_keypoints_come_back_in_source_pixels_through_the_padding(one_walker):
 def test_a_doubled_height_halves_the_coordinates_back(one_walker):
     poses, graph = one_walker
     small = np.full((FRAME_HW[0] // 2, FRAME_HW[1] // 2, 3), 90, np.uint8)
-    tracker = Tracker(graph, provider="cpu", height=FRAME_HW[0])  # the frame is scaled up 2x
+    # The frame is scaled up 2x.
+    tracker = Tracker(TrackOptions(model=graph, provider="cpu", height=FRAME_HW[0]))
     result = tracker.track_frame(small)
     expected = ((poses[0, 0, :, :2] + 0.5) * oracle.STRIDE / 2.0) - 0.5
     np.testing.assert_allclose(result.people[0].keypoints[:, :2], expected, atol=1.0)
@@ -61,7 +62,7 @@ def test_exposure_steps_and_a_flare_change_nothing(one_walker):
     poses, graph = one_walker
     frames = synthetic.gain_step(frames_from(CAM01, 20), 1.25, at=5)
     frames = frames[:12] + synthetic.moving_flare(frames[12:], radius=120)
-    tracker = Tracker(graph, provider="cpu", height=FRAME_HW[0])
+    tracker = Tracker(TrackOptions(model=graph, provider="cpu", height=FRAME_HW[0]))
     results = list(tracker.track(frames, fps=25.0))
     assert tracker.shot_changes == 0
     assert {p.id for r in results for p in r.people} == {0}
@@ -77,8 +78,8 @@ def test_a_cut_resets_the_state_and_keeps_or_drops_the_tracklets(one_walker, kee
 
     poses, graph = one_walker
     frames = frames_from(CAM01, 8) + frames_from(CAM02, 8)
-    tracker = Tracker(graph, provider="cpu", height=FRAME_HW[0],
-                      options=TrackerOptions(keep_tracks_at_shot_change=keep))
+    tracker = Tracker(TrackOptions(model=graph, provider="cpu", height=FRAME_HW[0],
+                                   tracker=TrackerOptions(keep_tracks_at_shot_change=keep)))
     results = list(tracker.track(frames, fps=25.0))
     assert tracker.shot_changes == 1
     # After the cut the playback restarts from its first frame: the state was zeroed.
@@ -89,4 +90,4 @@ def test_a_cut_resets_the_state_and_keeps_or_drops_the_tracklets(one_walker, kee
     # Kept, the tracklet can be re-identified by looks only; the person's pixels (the clip's,
     # not the walker's) changed with the cut, so it is a new id either way, and never two.
     assert all(len(frame_ids) == 1 for frame_ids in ids[8:])
-    assert len(tracker.poses.track_ids) == (2 if keep else 1)
+    assert len(tracker.poses.tracks) == (2 if keep else 1)

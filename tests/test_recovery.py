@@ -31,7 +31,7 @@ def run(frames, corrupt=None):
     """Poses (grid coordinates) of every frame; `corrupt(state arrays, poses so far)` edits the
     state before frame LOST_AT."""
     network = NetworkStep(MODEL, provider="cpu", height=HEIGHT)
-    decoder = Decoder(network.card["skeleton"], network.stride)
+    decoder = Decoder.from_card(network.card)
     poses = []
     for index, frame in enumerate(frames):
         if index == LOST_AT and corrupt is not None:

@@ -14,28 +14,36 @@ import numpy as np
 import pytest
 
 import oracle_sequences as oracle
-from staf_deploy.field_rendering import render_segment_field
-from staf_deploy.skeletons import taf_links
+from staf_deploy.card import Skeleton
+from staf_deploy.pipeline import ASSUMED_FPS
 from staf_deploy.poses import Decoder, DecoderOptions
-from staf_deploy.tracks import PoseTracker, TrackerOptions
+from staf_deploy.skeletons import taf_links
+from staf_deploy.tracks import Detections, PoseTracker, TrackerOptions, Tracklets
+from staf_export.field_rendering import render_segment_field
 
 TOLERANCE = 1.5 / 8
 
 
 class DecodeAndTrack:
-    """The Decoder and the PoseTracker on one frame's exact fields, as the pipeline joins them."""
+    """The Decoder and the PoseTracker on one frame's exact fields, as the pipeline joins them;
+    frames given no time are ASSUMED_FPS apart, as the pipeline's clock makes them."""
 
     def __init__(self, links, options=TrackerOptions(), skeleton=oracle.SKELETON,
                  decoder_options=DecoderOptions()):
-        self.decoder = Decoder(skeleton, oracle.STRIDE, decoder_options)
-        self.tracker = PoseTracker(skeleton, links, oracle.STRIDE, options)
+        skeleton = Skeleton.from_dict(skeleton)
+        self.decoder = Decoder(skeleton, oracle.STRIDE, decoder_options, links)
+        self.tracker = PoseTracker(len(skeleton.keypoints), links, oracle.STRIDE, options)
+        self.frames = 0
 
     def step(self, heatmaps, pafs, tafs, time=None):
-        poses = self.decoder(heatmaps, pafs, reweigh=self.tracker.transitivity(tafs))
-        return self.tracker.step(poses.keypoints, poses.scores, tafs, time)
+        poses = self.decoder(heatmaps, pafs, tafs, self.tracker.previous_poses())
+        time = self.frames / ASSUMED_FPS if time is None else time
+        self.frames += 1
+        return self.tracker.update(Detections(poses.keypoints, poses.scores), tafs, time)
 
     def reset(self):
         self.tracker.reset()
+        self.frames = 0
 
 
 @functools.lru_cache(maxsize=None)
@@ -46,9 +54,9 @@ def scenario_fields(name, topology):
     return poses, links, list(oracle.sequence_fields(poses, links))
 
 
-def track(name, topology, options=TrackerOptions()):
+def track(name, topology, options=TrackerOptions(), decoder_options=DecoderOptions()):
     poses, links, fields = scenario_fields(name, topology)
-    tracker = DecodeAndTrack(links, options)
+    tracker = DecodeAndTrack(links, options, decoder_options=decoder_options)
     return poses, [tracker.step(*frame) for frame in fields]
 
 
@@ -182,9 +190,8 @@ def test_occlusion_memory_keeps_the_id_of_a_hidden_person(name):
 
 
 def test_transitivity_keeps_exact_fields_exact():
-    options = TrackerOptions(transitivity_alpha=0.5)
-    poses, outputs = track("crowd", "B", options)
-    assert_perfect(evaluate(poses, outputs, options), poses.shape[1])
+    poses, outputs = track("crowd", "B", decoder_options=DecoderOptions(transitivity_alpha=0.5))
+    assert_perfect(evaluate(poses, outputs), poses.shape[1])
 
 
 def test_reset_forgets_tracklets_and_keeps_ids_counting():
@@ -225,10 +232,11 @@ def test_transitivity_resolves_an_ambiguous_paf():
     ambiguous = pafs.copy()
     ambiguous[channels] = np.where(pafs[channels] != 0, 0.9 * pafs[channels], false_limb)
 
-    def wrist_of_a(options):
+    def wrist_of_a(alpha):
         # The false forearm is longer than a third of the picture's height, which the decoder
         # would not even score: let it, to see what transitivity does.
-        tracker = DecodeAndTrack(links, options, decoder_options=DecoderOptions(max_limb_length=1.0))
+        tracker = DecodeAndTrack(links, decoder_options=DecoderOptions(
+            max_limb_length=1.0, transitivity_alpha=alpha))
         for frame in fields[:-1]:
             tracker.step(*frame)
         out = tracker.step(heatmaps, ambiguous, tafs)
@@ -236,23 +244,22 @@ def test_transitivity_resolves_an_ambiguous_paf():
         return out.keypoints[person_a, wrist, :2]
 
     a_wrist, b_wrist = poses[-1, 0, wrist, :2], poses[-1, 1, wrist, :2]
-    assert np.linalg.norm(wrist_of_a(TrackerOptions()) - b_wrist) < TOLERANCE
-    assert np.linalg.norm(wrist_of_a(TrackerOptions(transitivity_alpha=0.5)) - a_wrist) < TOLERANCE
+    assert np.linalg.norm(wrist_of_a(1.0) - b_wrist) < TOLERANCE
+    assert np.linalg.norm(wrist_of_a(0.5) - a_wrist) < TOLERANCE
 
 
 def test_distance_fallback_is_not_blocked_by_a_tracklet_sharing_no_keypoints():
     from staf_deploy.skeletons import SKELETONS
 
     skeleton = SKELETONS["COCO-18"]
-    tracker = PoseTracker(skeleton, taf_links(skeleton, "B"), 8)
+    tracker = PoseTracker(len(skeleton["keypoints"]), taf_links(skeleton, "B"), 8)
     upper = np.zeros((1, 18, 3), np.float32)
     upper[0, :8] = [[10, 5, 1], [10, 7, 1], [9, 7, 1], [9, 9, 1], [9, 11, 1], [11, 7, 1],
                     [11, 9, 1], [11, 11, 1]]
     legs = np.zeros((1, 18, 3), np.float32)
     legs[0, 8:14] = [[30, 12, 1], [30, 15, 1], [30, 18, 1], [32, 12, 1], [32, 15, 1],
                      [32, 18, 1]]
-    tracker._keep_and_add(np.zeros(0, bool), np.array([7, 8]), np.concatenate([legs, upper]),
-                          0.0, None)
+    tracker.tracks = Tracklets.new([7, 8], np.concatenate([legs, upper]), 0.0)
     person_track = np.array([-1])
     claimed = np.zeros(2, bool)
     tracker._reidentify(upper + [[0.5, 0, 0]], person_track, claimed, 0.04)
@@ -273,7 +280,7 @@ def hidden_for(frames, start=10, num_frames=50):
 def test_a_person_hidden_for_30_frames_keeps_their_id_and_is_not_invented_meanwhile():
     poses, links, fields = hidden_for(30)
     tracker = DecodeAndTrack(links)
-    outputs = [tracker.step(*frame) for frame in fields]  # at the assumed 25 fps: 1.2 s hidden
+    outputs = [tracker.step(*frame) for frame in fields]  # at 25 fps: 1.2 s hidden
     report = evaluate(poses, outputs)
     assert_perfect(report, 2)
     ids_per_frame = [sorted(out.ids.tolist()) for out in outputs]
@@ -303,5 +310,5 @@ def test_an_id_is_never_held_by_two_people_after_a_shot_change():
     heatmaps, pafs, _ = fields[5]
     after = tracker.step(heatmaps, pafs, None)
     assert sorted(after.ids.tolist()) == [3, 4, 5]
-    assert len(tracker.tracker.track_ids) == 6  # the old ones are still there, to be re-identified
+    assert len(tracker.tracker.tracks) == 6  # the old ones are still there, to be re-identified
     assert set(before[-1].ids.tolist()) == {0, 1, 2}

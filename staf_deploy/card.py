@@ -59,7 +59,8 @@ class ModelCard:
     model_type: str  # "I", "II" or "III"
     topology: str  # the TAF topology, "A", "B" or "C"
     skeleton: Skeleton
-    taf_links: np.ndarray  # (T, 2) int64 (keypoint at t-1, keypoint at t); link i in TAF channels 2i, 2i+1
+    # (T, 2) int64 (keypoint at t-1, keypoint at t) per TAF link, link i in TAF channels 2i, 2i+1
+    taf_links: np.ndarray
     stride: int
     default_height: int
     state: tuple  # StateSpec per recurrent state tensor

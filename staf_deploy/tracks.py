@@ -358,7 +358,8 @@ class PoseTracker:
         remembered = old_poses.copy()
         remembered[:, :, :2] += steps[:, :, None] * velocity[:, None, :]
         age = self.tracks.age[rows] + steps
-        remembered[(age > self.options.keypoint_memory) | self.tracks.after_cut[rows][:, None]] = 0.0
+        forgotten = (age > self.options.keypoint_memory) | self.tracks.after_cut[rows][:, None]
+        remembered[forgotten] = 0.0
         self.tracks.poses[rows] = np.where(seen_now[..., None], new_poses, remembered)
         self.tracks.age[rows] = np.where(seen_now, 0, age)
         self.tracks.velocity[rows] = velocity

@@ -57,6 +57,30 @@ def test_a_doubled_height_halves_the_coordinates_back(one_walker):
     np.testing.assert_allclose(result.people[0].keypoints[:, :2], expected, atol=1.0)
 
 
+
+def test_a_result_carries_every_decoded_pose_and_the_stage_timings(tmp_path):
+    # A second walker with four keypoints: decoded, but too small to start a tracklet (id -1).
+    poses = oracle.sequence_poses([oracle.Walker(x=20, feet_y=40, height=20, vx=1.0),
+                                   oracle.Walker(x=60, feet_y=40, height=20, vx=0.0)], 3)
+    poses[:, 1, 4:, 2] = 0
+    graph = make_step_graph(tmp_path / "two.onnx", poses)
+    frame = np.full((*FRAME_HW, 3), 90, np.uint8)
+    tracker = Tracker(TrackOptions(model=graph, provider="cpu", height=FRAME_HW[0]))
+    assert tracker.card.model_info == {"name": "playback", "type": "test", "topology": "B"}
+    result = tracker.track_frame(frame)
+    detections = result.detections
+    assert detections.keypoints.shape == (2, 18, 3) and detections.keypoints.dtype == np.float32
+    assert detections.scores.shape == (2,)
+    assert [p.id for p in result.people] == [0]
+    tracked = np.argmax((detections.keypoints[:, :, 2] > 0).sum(axis=1))
+    np.testing.assert_array_equal(detections.keypoints[tracked], result.people[0].keypoints)
+    assert set(result.timings) == {"network", "decode", "appearance", "track"}
+    assert all(seconds >= 0 for seconds in result.timings.values())
+    without_looks = Tracker(TrackOptions(model=graph, provider="cpu", height=FRAME_HW[0],
+                                         reidentify_by_appearance=False))
+    assert set(without_looks.track_frame(frame).timings) == {"network", "decode", "track"}
+
+
 @needs_data
 def test_exposure_steps_and_a_flare_change_nothing(one_walker):
     poses, graph = one_walker

@@ -8,7 +8,7 @@ connected keypoints is tracked.
 """
 
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 import pytest
@@ -312,3 +312,20 @@ def test_an_id_is_never_held_by_two_people_after_a_shot_change():
     assert sorted(after.ids.tolist()) == [3, 4, 5]
     assert len(tracker.tracker.tracks) == 6  # the old ones are still there, to be re-identified
     assert set(before[-1].ids.tolist()) == {0, 1, 2}
+
+
+def test_tracklets_select_and_concatenate_every_array():
+    def standing(count):
+        poses = np.zeros((count, 18, 3), np.float32)
+        poses[:, :4] = [[10, 5, 1], [10, 7, 1], [10, 9, 1], [10, 11, 1]]
+        return poses
+
+    first = Tracklets.new([1, 2], standing(2), 0.5)
+    looks = np.ones((1, 2, 4), np.float32)
+    joined = first.select(np.array([False, True])).concatenate(
+        Tracklets.new([3], standing(1), 1.0, looks))
+    assert joined.ids.tolist() == [2, 3] and joined.last_seen.tolist() == [0.5, 1.0]
+    assert all(len(getattr(joined, array.name)) == 2 for array in fields(joined))
+    assert joined.height.tolist() == [6.0, 6.0] and joined.poses.dtype == np.float32
+    # Looks the first tracklets never had are zeros beside the new one's.
+    np.testing.assert_array_equal(joined.looks, np.concatenate([np.zeros_like(looks), looks]))

@@ -5,7 +5,7 @@ scenes, 1088 x 1920 portrait, 60 fps, 100 frames. shared/data has the multi-pers
 (trained on) and cam02 (held out). This adds its cam03 and cam04 (trained on) and the
 single-person scene's cam01 (held out, with the whole scene: no view of it is trained on).
 
-    python bench/fetch_footage.py [--out build/footage]
+    python -m bench.fetch_footage [--out build/footage]
 """
 
 import argparse
@@ -15,7 +15,8 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from .common import FOOTAGE
+
 WHEEL = "pose2sim==0.10.49"
 CLIPS = {"multiperson_cam03.mp4": "Pose2Sim/Demo_MultiPerson/videos/cam03.mp4",
          "multiperson_cam04.mp4": "Pose2Sim/Demo_MultiPerson/videos/cam04.mp4",
@@ -37,7 +38,7 @@ def fetch(out):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=REPO / "build" / "footage")
+    parser.add_argument("--out", type=Path, default=FOOTAGE)
     args = parser.parse_args()
     print(fetch(args.out))
 

@@ -7,13 +7,13 @@ arrives on the pipe. Latency = arrival - wall_time: waiting for the tracker, the
 decoding the poses and writing the line (not the server's encoding or the network). The
 dropped-frame rate is staf-track's own count (frames decoded that the tracker never took).
 
-    python bench/live.py [--seconds 30] [--height 368 --height 192] [--json docs/live.json]
+    python -m bench live [--seconds 30] [--heights 368 192]
 """
 
-import argparse
 import json
 import os
 import re
+import shutil
 import socket
 import statistics
 import subprocess
@@ -25,9 +25,20 @@ from pathlib import Path
 
 import cv2
 
-REPO = Path(__file__).resolve().parents[1]
-SAMPLE = REPO / "samples" / "vtest-walkers.mp4"
+from .common import REPO, SAMPLE, table
+
+TITLE = "Live mode"
 INPUT_FPS = 25
+
+
+def add_arguments(parser):
+    parser.add_argument("--seconds", type=float, default=30.0, help="how long each run tracks")
+    parser.add_argument("--heights", type=int, nargs="+", default=[None],
+                        help="network input heights to try (default: the card's)")
+
+
+def unavailable():
+    return None if shutil.which("ffmpeg") else "ffmpeg (which serves the stream) is not installed"
 
 
 def retimed_sample(folder):
@@ -104,29 +115,26 @@ def offline_fps(video, height):
     return float(re.search(r"([\d.]+) fps", stderr).group(1))
 
 
-def run(seconds, heights):
+def run(args):
     """The figures at each height (None: the card's) on the re-timed, served sample."""
     with tempfile.TemporaryDirectory() as scratch:
         video = retimed_sample(scratch)
         results = []
-        for height in heights:
-            result = measure(video, seconds, height)
+        for height in args.heights:
+            result = measure(video, args.seconds, height)
             result["offline_fps_same_frames"] = offline_fps(video, height)
             results.append(result)
+            print(json.dumps(result), flush=True)
     return results
 
 
-def section(results):
-    """docs/BENCHMARKS.md's live-mode section (bench/run_all.py writes it too)."""
-    rows = [[str(r["height"]), f"{r['load']:.1f}", f"{r['decoded_fps']:.1f}", f"{r['tracked_fps']:.1f}",
-             f"{r['offline_fps_same_frames']:.1f}", f"{100 * r['dropped_share']:.0f} %",
-             f"{r['latency_ms']['median']:.0f}", f"{r['latency_ms']['p90']:.0f}",
-             f"{r['latency_ms']['max']:.0f}"] for r in results]
-    header = ["height", "load", "decoded fps", "tracked fps", "same frames from the file, fps",
-              "dropped", "latency median (ms)", "p90", "max"]
+def section(results, out):
+    rows = [[str(r["height"]), f"{r['load']:.1f}", f"{r['decoded_fps']:.1f}",
+             f"{r['tracked_fps']:.1f}", f"{r['offline_fps_same_frames']:.1f}",
+             f"{100 * r['dropped_share']:.0f} %", f"{r['latency_ms']['median']:.0f}",
+             f"{r['latency_ms']['p90']:.0f}", f"{r['latency_ms']['max']:.0f}"] for r in results]
     return [
-        "", "## Live mode", "",
-        f"`bench/live.py`: ffmpeg serves the sample over HTTP in real time at {INPUT_FPS} fps "
+        f"ffmpeg serves the sample over HTTP in real time at {INPUT_FPS} fps "
         "(its 60 frames re-timed from 10 fps, looped; MPEG-TS), and `staf-track URL --format "
         f"jsonl -o - --duration {results[0]['seconds']:g}` tracks it with the default model. "
         "Latency runs from the moment staf-track's reader thread has decoded a frame (the "
@@ -137,29 +145,10 @@ def section(results):
         f"average as the run started ({os.cpu_count()} cores here); above what the run itself "
         "uses, other work shared the cores and every figure is inflated.",
         "",
-        "| " + " | ".join(header) + " |",
-        "|" + "---|" * len(header),
-        *["| " + " | ".join(row) + " |" for row in rows],
+        table(["height", "load", "decoded fps", "tracked fps", "same frames from the file, fps",
+               "dropped", "latency median (ms)", "p90", "max"], rows),
         "",
         "Each frame the tracker takes is the newest one, so latency is about one network step "
         "plus the wait for the next decoded frame and cannot build up over a run; what the "
         "tracker has no time for is dropped, not queued.",
     ]
-
-
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=30.0)
-    parser.add_argument("--height", type=int, action="append",
-                        help="network input heights to try (default: the card's, 368)")
-    parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
-    args = parser.parse_args()
-    results = run(args.seconds, args.height or [None])
-    print(json.dumps(results, indent=1))
-    print("\n".join(section(results)))
-    if args.json:
-        args.json.write_text(json.dumps(results, indent=1) + "\n")
-
-
-if __name__ == "__main__":
-    main()

@@ -1,6 +1,6 @@
 """staf-eval against the official evaluator: Total AP, MOTA, MOTP, precision, recall per case.
 
-    python bench/poseval_parity.py [--seeds 0 1 2] [--tracked] [--json F]
+    python -m bench.poseval_parity [--seeds 0 1 2] [--tracked] [--json F]
 
 For each generated fixture case (tests/poseval_fixtures.py) and seed: poseval (the unmodified
 copy in ../shared/reference/poseval), staf-eval with its default rules, and staf-eval
@@ -11,16 +11,15 @@ and group figure. With --tracked, also staf-track's posetrack18 output on the sa
 
 import argparse
 import json
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "tests"))
-import poseval_fixtures as fixtures  # noqa: E402
-from staf_deploy.evaluation import evaluate  # noqa: E402
+from staf_deploy.evaluation import Rules, evaluate
+from tests import poseval_fixtures as fixtures
+
+from .common import REPO, SAMPLE
 
 METRICS = ("ap", "mota", "motp", "precision", "recall")
 LABELS = {"ap": "AP", "mota": "MOTA", "motp": "MOTP", "precision": "Prec", "recall": "Rec"}
@@ -29,7 +28,7 @@ LABELS = {"ap": "AP", "mota": "MOTA", "motp": "MOTP", "precision": "Prec", "reca
 def compare(label, gt, pred, work):
     reference = fixtures.run_poseval(gt, pred, work / "poseval")
     default = fixtures.staf_figures(evaluate(gt, pred))
-    corrected = fixtures.staf_figures(evaluate(gt, pred, corrected=True))
+    corrected = fixtures.staf_figures(evaluate(gt, pred, rules=Rules.CORRECTED))
     worst = 0.0
     for part in ("joints", "groups"):
         for metric in METRICS:
@@ -50,13 +49,12 @@ def tracked_cases(work):
     from click.testing import CliRunner
     from staf_cli.track import main as staf_track
 
-    sample = REPO / "samples" / "vtest-walkers.mp4"
     outputs = {}
     for model in ("staf-II-B-coco18", "staf-I-B-coco18"):
         folder = work / model
         folder.mkdir()
         result = CliRunner().invoke(staf_track, [
-            str(sample), "-o", str(folder / "vtest-walkers.json"), "--format", "posetrack18",
+            str(SAMPLE), "-o", str(folder / "vtest-walkers.json"), "--format", "posetrack18",
             "--model", str(REPO / "models" / f"{model}.onnx"), "--quiet"])
         if result.exit_code != 0:
             raise SystemExit(result.output)

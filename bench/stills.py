@@ -6,40 +6,36 @@ gives: stage 1 and, in Image Mode, k iterations of the recurrent stage. Ground t
 exists for these images, so the pseudo-ground-truth is Model I-B with --multi-scale (the fields
 averaged at 2x, 1x and 0.5x the height). All stills are scored together as the frames of one
 sequence by staf_deploy.evaluation under its corrected rules (head boxes derived from the
-keypoints), as bench/framerate.py scores clips. Note: the stills are also Video Mode training
-material (moved copies, labelled by single-scale Model I), so this is not a held-out figure.
+keypoints), as the benchmarks score clips (bench/common.py). Note: the stills are also Video
+Mode training material (moved copies, labelled by single-scale Model I), so this is not a
+held-out figure.
 
-    python bench/stills.py [MODEL.onnx ...] [--height 368] [--json F]
+    python -m bench.stills MODEL.onnx [...] [--height 368] [--json F]
 """
 
 import argparse
 import json
-import sys
-import tempfile
 from pathlib import Path
 
 import cv2
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "bench"))
-sys.path.insert(0, str(REPO))
-import framerate  # noqa: E402
-from staf_deploy.pipeline import Tracker  # noqa: E402
+from .common import DATA, GT_MODEL, score
 
-DATA = REPO.parent / "shared" / "data"
 STILLS = ["basketball1.png", "basketball2.png", "messi5.jpg", "astronaut.png",
           "grace_hopper.jpg", "person.jpg", "kite.jpg",
           "Solvay_conference_1927_Version2_1280x881.jpg"]
-GT_MODEL = REPO / "models" / "staf-I-B-coco18.onnx"
 
 
 def poses_on_stills(model, height, multi_scale=False):
     """One FrameResult per still, each from a fresh state (a first frame)."""
-    tracker = Tracker(model, provider="cpu", height=height, multi_scale=multi_scale)
+    from staf_deploy.pipeline import Tracker, TrackOptions
+
+    tracker = Tracker(TrackOptions(model=model, provider="cpu", height=height,
+                                   multi_scale=multi_scale))
     results = []
     for index, name in enumerate(STILLS):
-        tracker.reset()
-        results.append(tracker.track_frame(cv2.imread(str(DATA / name)), index, float(index)))
+        [result] = tracker.track([(index, float(index), cv2.imread(str(DATA / name)))])
+        results.append(result)
     return results, tracker.card
 
 
@@ -53,8 +49,7 @@ def run(models, height):
     print(f"{'model':<28}{'AP':>6}{'prec':>6}{'rec':>6}{'people':>8}")
     for model in models:
         results, _ = poses_on_stills(model, height)
-        with tempfile.TemporaryDirectory() as folder:
-            figures = framerate.score(gt_results, results, video_info, card, folder)
+        figures = score(gt_results, results, video_info, card)
         rows.append({"model": Path(model).name, "ap": figures["ap"],
                      "precision": figures["precision"], "recall": figures["recall"],
                      "people": sum(len(r.people) for r in results)})

@@ -1,6 +1,6 @@
 """Summarise a staf-track tracks.json: people per frame, tracks, track lengths, fragments.
 
-    python bench/track_summary.py tracks.json [more.json ...]
+    python -m bench.track_summary tracks.json [more.json ...]
 """
 
 import json

@@ -5,10 +5,10 @@ plugin execution provider `onnxruntime-ep-openvino` (fp32; fp16 and bf16 through
 precision hint on CPUs that have them: AVX512-FP16, AVX512-BF16 or AMX). cuda is
 onnxruntime-gpu's CUDA provider (fp32).
 
-`auto` decides from the model card's engine record (accuracy from bench/precision_check.py,
-speed from bench/engines.py): the fastest provider and precision that passed their accuracy
-check for that model, where they are available here; CUDA first where it is installed;
-onnxruntime's CPU provider in fp32 where the card has no record.
+`auto` decides from the model card's engine record (accuracy from `python -m bench
+precision`, speed from `python -m bench engines`): the fastest provider and precision that
+passed their accuracy check for that model, where they are available here; CUDA first where it
+is installed; onnxruntime's CPU provider in fp32 where the card has no record.
 """
 
 import functools
@@ -84,7 +84,8 @@ def installed(provider):
 
 def engine_record(card):
     """The card's accuracy-checked engines: rows of provider, precision, passed (its accuracy
-    check, bench/precision_check.py) and step_ms (median at 368 x 496, bench/engines.py)."""
+    check, `python -m bench precision`) and step_ms (median at 368 x 496, `python -m bench
+    engines`)."""
     return (card.get("measured") or {}).get("engines", {}).get("rows", [])
 
 
@@ -149,7 +150,7 @@ def session_arguments(engine, threads=0):
     if engine.provider == "cpu":
         # The memory pattern plans one block for every intermediate of a run: about 40 MB more
         # peak RSS for Model I-B at 368 x 496 than allocating from the arena as tensors die, at
-        # the same speed (bench/memory_pattern.py).
+        # the same speed (bench/experiments/memory_pattern.py).
         options.enable_mem_pattern = False
     if engine.provider != "openvino":
         yield options, ["CUDAExecutionProvider", "CPUExecutionProvider"] \

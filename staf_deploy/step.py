@@ -172,7 +172,8 @@ class NetworkStep:
         if self.engine.provider == "openvino" and image.shape not in self.sizes_run:
             # OpenVINO's first inference at a new input size returns wrong fields for a graph
             # with an If node (Models II and III: heatmap error 0.8 against the CPU provider,
-            # exact from the second run on; bench/bf16_drift.py), so that run is thrown away.
+            # exact from the second run on; bench/experiments/bf16_drift.py), so that run is
+            # thrown away.
             self.sizes_run.add(image.shape)
             self._run(image, state)
         outputs = self._run(image, state)

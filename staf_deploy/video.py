@@ -143,8 +143,8 @@ class ShotChangeDetector:
     shifts of up to MAX_SHIFT cells and keeping the smallest change absorbs shake and pans.
     A frame is a cut when its change is at least `min_change` and at least
     `adaptive_ratio` times the mean change of the `window` frames before it, so that a fast pan,
-    whose every frame changes a lot, is not a run of cuts. The figures behind the defaults are
-    in docs/BENCHMARKS.md (`python bench/shot_detection.py`).
+    whose every frame changes a lot, is not a run of cuts. The figures behind the defaults:
+    bench/experiments/shot_detection.py.
     """
 
     def __init__(self, min_change=0.19, adaptive_ratio=2.0, window=8):

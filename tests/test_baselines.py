@@ -1,14 +1,10 @@
 """The benchmark's baseline trackers (bench/baselines.py) on tiny synthetic inputs."""
 
-import sys
-from pathlib import Path
-
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from baselines import (KeypointDistanceTracker, LucasKanadeTracker, match_greedy,  # noqa: E402
-                       pose_sizes, propagate)
+from bench.baselines import (KeypointDistanceTracker, LucasKanadeTracker, match_greedy,
+                             pose_sizes, propagate)
 
 # A stick figure of 8 keypoints, 40 px tall, its feet at the origin.
 FIGURE = np.array([[0, -40], [0, -32], [-8, -30], [8, -30], [-4, -18], [4, -18], [-4, 0], [4, 0]],

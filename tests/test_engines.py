@@ -104,8 +104,9 @@ def test_bf16_on_a_cpu_without_it_is_refused(installed):
 
 
 def test_shipped_cards_record_the_accuracy_check():
-    """Every shipped model's card carries bench/precision_check.py's rows, the CPU provider in
-    fp32 (the reference) among them, and a row that passed is within the stated tolerance."""
+    """Every shipped model's card carries the rows of `python -m bench precision`, the CPU
+    provider in fp32 (the reference) among them, and a row that passed is within the stated
+    tolerance."""
     for path in sorted(MODELS_DIR.glob("*.onnx")):
         record = NetworkStep(path, provider="cpu").card.raw["measured"]["engines"]
         rows = {(r["provider"], r["precision"]): r for r in record["rows"]}
@@ -131,8 +132,8 @@ openvino_bf16 = pytest.mark.skipif(
 @openvino_bf16
 def test_openvino_bf16_fields_stay_near_fp32_over_recurrent_frames():
     """Model I-B's fields in OpenVINO bf16 against onnxruntime's CPU provider in fp32, with the
-    state fed back. Tolerances: bench/precision_check.py measured a mean heatmap error of 0.003
-    and a PAF error of 0.008 (max 0.15 and 0.47) over 120 frames of three clips."""
+    state fed back. Tolerances: `python -m bench precision` measured a mean heatmap error of
+    0.003 and a PAF error of 0.008 (max 0.15 and 0.47) over 120 frames of three clips."""
     reference = NetworkStep(MODEL_I, provider="cpu", precision="fp32")
     tested = NetworkStep(MODEL_I, provider="openvino", precision="bf16")
     assert tested.engine == Engine("openvino", "bf16")

@@ -4,27 +4,27 @@ one (two clips with nobody in common, one after the other).
 
 On the false cut the ideal is no new id after it; on the true cut it is no id on both sides.
 
-    python bench/shot_reset.py [--model M.onnx] [--json F]
+    python -m bench.experiments.shot_reset [--model M.onnx] [--json F]
+
+Found (docs/shot_reset.json, Model I-B): keeping the tracklets loses nothing at the true cut
+(no id on both sides, kept or dropped) and keeps every id at the false one (no new id after it,
+against 3 of 3 new when they are dropped), so a shot change keeps them by default
+(TrackerOptions.keep_tracks_at_shot_change).
 """
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "tests"))
-sys.path.insert(0, str(REPO))
-import synthetic_footage as synthetic  # noqa: E402
-from staf_deploy.pipeline import Tracker  # noqa: E402
-from staf_deploy.tracks import TrackerOptions  # noqa: E402
-
-DATA = REPO.parent / "shared" / "data"
+from bench.common import DATA, default_model
+from staf_deploy.pipeline import Tracker, TrackOptions
+from staf_deploy.tracks import TrackerOptions
+from tests import synthetic_footage as synthetic
 
 
 def run(model, frames, cut, keep):
-    tracker = Tracker(model, provider="cpu", detect_shots=False,
-                      options=TrackerOptions(keep_tracks_at_shot_change=keep))
+    tracker = Tracker(TrackOptions(model=model, provider="cpu", detect_shots=False,
+                                   tracker=TrackerOptions(keep_tracks_at_shot_change=keep)))
     tracker.reset()
     before, after = set(), set()
     for index, frame in enumerate(frames):
@@ -37,10 +37,8 @@ def run(model, frames, cut, keep):
 
 
 def main():
-    from staf_models import DEFAULT_MODEL
-
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", type=Path, default=DEFAULT_MODEL)
+    parser.add_argument("--model", type=Path, default=default_model())
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     cam02 = synthetic.read_frames(DATA / "cam02.mp4", 40)

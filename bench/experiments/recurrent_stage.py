@@ -4,23 +4,22 @@ Each candidate stage 2..6 is fed its own previous output frame after frame on re
 the printed figure is the mean absolute difference (x1000) of its heatmaps and PAFs from
 Model I's six-stage output on the same frames. The stage that drifts least wins.
 
-    python bench/recurrent_stage.py --weights graph_opt.pb [--frames 30]
+    python -m bench.experiments.recurrent_stage --weights graph_opt.pb [--frames 30]
+
+Found: pretrained stage 3 drifts least; it is the recurrent stage of Models II and III
+(models/README.md).
 """
 
 import argparse
-import sys
 from pathlib import Path
 
 import cv2
 import torch
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(REPO), str(REPO / "export")]
-from staf_deploy.skeletons import SKELETONS  # noqa: E402
-from staf_export.network import StafStep  # noqa: E402
-from staf_export.weights import load_pretrained  # noqa: E402
-
-DATA = REPO.parent / "shared" / "data"
+from bench.common import DATA
+from staf_deploy.skeletons import SKELETONS
+from staf_export.network import StafStep
+from staf_export.weights import load_pretrained
 
 
 def frames_of(path, count, size):

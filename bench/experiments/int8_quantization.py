@@ -14,13 +14,16 @@ graph on OpenVINO take turns step by step: step ms (median) and the mean and max
 heatmap and PAF error against onnxruntime's CPU provider in fp32, each on its own state.
 
     pip install nncf   # not a dependency of the project: only this experiment needs it
-    python bench/int8_quantization.py [models/staf-I-B-coco18.onnx] [--json F]
+    python -m bench.experiments.int8_quantization [models/staf-I-B-coco18.onnx] [--json F]
+
+Found (docs/int8_quantization.json, on a CPU without AMX): the variants that gain speed wreck
+the fields, and the careful one keeps them but gains little, so no int8 step graph ships and
+`--precision int8` is refused with one line saying so.
 """
 
 import argparse
 import json
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -28,14 +31,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-from staf_deploy.card import FIELD_NAMES  # noqa: E402
-from staf_deploy.step import NetworkStep, network_image, zero_state  # noqa: E402
-from staf_deploy.video import open_video  # noqa: E402
+from bench.common import DATA, MODELS
+from staf_deploy.card import FIELD_NAMES
+from staf_deploy.step import NetworkStep, network_image, zero_state
+from staf_deploy.video import open_video
 
-DATA = REPO.parent / "shared" / "data"
-MODEL = REPO / "models" / "staf-I-B-coco18.onnx"
+MODEL = MODELS[0]
 CALIBRATION_CLIP, CALIBRATION_FRAMES = DATA / "cam01.mp4", 100
 CHECK_CLIPS = [DATA / "vtest.avi", DATA / "cam02.mp4"]
 FRAMES = 25
@@ -55,12 +56,12 @@ def calibration_feeds(model):
     for frames in sequences:
         state = None
         for frame in frames:
-            image, _, _ = network_image(frame, card["default_height"], card["stride"])
+            image, _, _ = network_image(frame, card.default_height, card.stride)
             if state is None:
-                state = zero_state(card, (image.shape[1] // card["stride"],
-                                          image.shape[2] // card["stride"]))
-            feed = {"image": image, **{spec["input"]: value
-                                       for spec, value in zip(card["state"], state)}}
+                state = zero_state(card, (image.shape[1] // card.stride,
+                                          image.shape[2] // card.stride))
+            feed = {"image": image, **{spec.input: value
+                                       for spec, value in zip(card.state, state)}}
             state = step.session.run(None, feed)[len(FIELD_NAMES):]
             feeds.append(feed)
     return feeds, card
@@ -104,8 +105,8 @@ def kept_in_fp32(model, card, variant):
         # The backbone ends where its feature maps are concatenated for the first stage.
         end = next(i for i, node in enumerate(nodes) if node.op_type == "Concat")
         return [first] + [node.name for node in nodes[end:]]
-    skeleton = card["skeleton"]
-    branch_outputs = {len(skeleton["keypoints"]) + 1, 2 * len(skeleton["paf_channels"])}
+    skeleton = card.skeleton
+    branch_outputs = {len(skeleton.keypoints) + 1, 2 * len(skeleton.paf_channels)}
     last_layers = [node.name for node in convolutions if node.input[1] in weights
                    and weights[node.input[1]].dims[0] in branch_outputs]
     taf_block = next(i for i, node in enumerate(nodes) if "heatmaps" in node.output) + 1

@@ -4,23 +4,24 @@ For each case: the detected cuts against the true ones, the largest change betwe
 of one shot, the largest ratio of such a change to the mean of the frames before it, and the
 smallest change and ratio of a true cut. These ground ShotChangeDetector's thresholds.
 
-    python bench/shot_detection.py [--json FILE]
+    python -m bench.experiments.shot_detection [--json FILE]
+
+Found (docs/shot_detection.json): with min_change 0.19, adaptive_ratio 2.0 and a window of 8
+frames (ShotChangeDetector's defaults), all 57 scored cases are right: no cut found inside a
+shot under gain steps and ramps, flares, shake, a passing occluder or fast pans, and every true
+cut found. A cut between two parts of one fixed-camera clip is invisible to a content detector
+(listed, not scored).
 """
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import cv2
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "tests"))
-sys.path.insert(0, str(REPO))
-import synthetic_footage as synthetic  # noqa: E402
-from staf_deploy.video import ShotChangeDetector  # noqa: E402
-
-DATA = REPO.parent / "shared" / "data"
+from bench.common import DATA
+from staf_deploy.video import ShotChangeDetector
+from tests import synthetic_footage as synthetic
 
 
 def cases():

@@ -5,7 +5,12 @@ spawn to exit; its peak RSS is the child's own ru_maxrss (os.wait4). Also lists 
 evaluation-only packages (motmetrics, pandas, scipy) that Python can import at all, and the size
 of its site-packages, so an install with and without the `eval` extra can be compared.
 
-    python bench/runtime_footprint.py --python /path/to/venv/bin/python [--repeats 5]
+    python -m bench.experiments.runtime_footprint --python /path/to/venv/bin/python
+
+Found (docs/footprint.json): with motmetrics and pandas moved to the `eval` extra, a runtime-only
+install has 567 MB of site-packages instead of 782, and `staf-track` peaks about 13 MB lower
+(414 against 427 MB over 10 frames; 17 against 21 MB for --help) in the same start-up time
+(4.8-5.1 s for 10 frames).
 """
 
 import argparse
@@ -18,8 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-SAMPLE = REPO / "samples" / "vtest-walkers.mp4"
+from bench.common import SAMPLE
+
 EVAL_ONLY = ("motmetrics", "pandas", "scipy")
 
 

@@ -12,23 +12,25 @@ the mean of bf16 minus fp32 where fp32's keypoint heatmaps exceed 0.1, and the s
 magnitudes (a negative figure: bf16 shrinks the fields, so weak people fall under the
 decoder's threshold).
 
-    python bench/bf16_drift.py [MODEL.onnx ...] [--frames 12]
+Found: OpenVINO's first inference at a new input size is wrong for the graphs with an If node
+(Models II and III: heatmap error about 0.8 against the CPU provider, exact from the second run
+on), so NetworkStep throws that run away. What is left of bf16's error is signed: bf16 shrinks
+the heatmaps and PAFs, which is how the cards' failed bf16 rows lose people (the weak ones fall
+under the decoder's threshold).
+
+    python -m bench.experiments.bf16_drift [MODEL.onnx ...] [--frames 12]
 """
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-from precision_check import MODELS  # noqa: E402
-from step_latency import real_frames, run_step  # noqa: E402
-from staf_deploy.step import NetworkStep, zero_state  # noqa: E402
-from staf_deploy.video import open_video  # noqa: E402
+from bench.common import MODELS, VTEST, network_frames
+from bench.experiments.session_step import run_step
+from staf_deploy.step import NetworkStep, zero_state
+from staf_deploy.video import open_video
 
-VTEST = REPO.parent / "shared" / "data" / "vtest.avi"
 BIAS_FRAMES = 40
 
 
@@ -40,7 +42,7 @@ def max_errors(fields, reference):
 def first_inference(model, frame):
     """Max field errors against the CPU provider of OpenVINO's first and second inference."""
     reference = NetworkStep(model, provider="cpu", precision="fp32")
-    state = zero_state(reference.card, (frame.shape[1] // 8, frame.shape[2] // 8))
+    state = zero_state(reference.card, (frame.shape[0] // 8, frame.shape[1] // 8))
     expected, _ = run_step(reference.session, reference.card, frame, state)
     figures = {}
     for precision in ("fp32", "bf16"):
@@ -54,7 +56,7 @@ def drift(model, frames):
     reference = NetworkStep(model, provider="cpu", precision="fp32")
     bf16 = NetworkStep(model, provider="openvino", precision="bf16")
     card = reference.card
-    grid = (frames[0].shape[1] // 8, frames[0].shape[2] // 8)
+    grid = (frames[0].shape[0] // 8, frames[0].shape[1] // 8)
     state_fp32 = state_own = zero_state(card, grid)
     run_step(bf16.session, card, frames[0], state_own)  # the first inference, thrown away
     rows = []
@@ -72,7 +74,7 @@ def bias(model):
     """Mean signed bf16 - fp32 error where fp32's keypoint heatmaps / PAF magnitudes > 0.1."""
     reference = NetworkStep(model, provider="cpu", precision="fp32")
     bf16 = NetworkStep(model, provider="openvino", precision="bf16")
-    keypoints = len(reference.card["skeleton"]["keypoints"])
+    keypoints = len(reference.card.skeleton.keypoints)
     heatmaps, pafs = [], []
     for _, _, frame in open_video(VTEST).frames(max_frames=BIAS_FRAMES):
         expected, got = reference(frame), bf16(frame)
@@ -88,7 +90,7 @@ def main():
     parser.add_argument("models", nargs="*", type=Path, default=MODELS)
     parser.add_argument("--frames", type=int, default=12)
     args = parser.parse_args()
-    frames = real_frames(368, 496, args.frames)
+    frames = network_frames(368, 496, args.frames)
     for model in args.models:
         for precision, (first, second) in first_inference(model, frames[0]).items():
             print(f"{model.name}: OpenVINO {precision}, max abs error of heatmaps, PAFs, TAFs "

@@ -6,7 +6,10 @@ same frames of the sample clip at 368 x 496, state fed back (median after warm-u
 a fresh process per model and setting creates the session and runs the same steps, then
 reports its VmHWM (the session and the steps only: no decoder, no video writer).
 
-    python bench/memory_pattern.py [MODEL.onnx ...] [--steps 40] [--json F]
+    python -m bench.experiments.memory_pattern [MODEL.onnx ...] [--steps 40] [--json F]
+
+Found (docs/memory_pattern.json): the same step time with the pattern on and off, and 8-39 MB
+less peak RSS without it, so the runtime's CPU provider runs without it.
 """
 
 import argparse
@@ -17,12 +20,10 @@ import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-from memory import rss_mb  # noqa: E402
-from precision_check import MODELS  # noqa: E402
-from step_latency import real_frames, run_step  # noqa: E402
-from staf_deploy.step import open_session, zero_state  # noqa: E402
+from bench.common import MODELS, REPO, network_frames
+from bench.experiments.session_step import run_step
+from bench.memory import rss_mb
+from staf_deploy.step import open_session, zero_state
 
 SIZE = (368, 496)
 WARMUP = 5
@@ -53,15 +54,16 @@ def step_times(model, frames):
 def worker(model, pattern, steps):
     network, card = session(model, pattern)
     state = zero_state(card, (SIZE[0] // 8, SIZE[1] // 8))
-    for frame in real_frames(*SIZE, steps):
+    for frame in network_frames(*SIZE, steps):
         _, state = run_step(network, card, frame, state)
     print(round(rss_mb("VmHWM")))
 
 
 def peak_rss(model, pattern, steps):
-    finished = subprocess.run([sys.executable, __file__, str(model), "--worker",
-                               "--pattern", str(int(pattern)), "--steps", str(steps)],
-                              capture_output=True, text=True, check=True)
+    finished = subprocess.run([sys.executable, "-m", "bench.experiments.memory_pattern",
+                               str(model), "--worker", "--pattern", str(int(pattern)),
+                               "--steps", str(steps)],
+                              capture_output=True, text=True, check=True, cwd=REPO)
     return int(finished.stdout.split()[-1])
 
 
@@ -75,7 +77,7 @@ def main():
     args = parser.parse_args()
     if args.worker:
         return worker(args.models[0], bool(args.pattern), args.steps)
-    frames = real_frames(*SIZE, args.steps + WARMUP)
+    frames = network_frames(*SIZE, args.steps + WARMUP)
     print(f"CPU provider, {SIZE[0]} x {SIZE[1]}, {args.steps} steps after {WARMUP} warm-up")
     print(f"{'model':<26}{'ms pattern on':>14}{'off':>8}{'peak RSS MB on':>16}{'off':>8}")
     rows = []

@@ -6,23 +6,27 @@ on the same frames of the sample clip at 368 x 496, each on its own recurrent st
 CPU provider in fp32 that difference says whether the exports compute the same function).
 
     git show REV:models/staf-I-B-coco18.onnx > /tmp/before.onnx
-    python bench/graph_comparison.py /tmp/before.onnx models/staf-I-B-coco18.onnx [--json F]
+    python -m bench.experiments.graph_comparison /tmp/before.onnx models/staf-I-B-coco18.onnx
+
+Found (docs/graph_comparison_I-B.json, docs/graph_comparison_II-B.json): the state-memory
+graphs, whose state is the previous frame's share of each block's first layer (64 channels)
+instead of its 864 backbone channels, compute the same fields as the graphs before them, with
+steps 1.05-1.17x faster in fp32, 20-60 MB less peak RSS and, on a CPU with AMX, OpenVINO bf16
+steps 1.5-2.5x faster. They are the shipped graphs.
 """
 
 import argparse
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-from precision_check import engines  # noqa: E402
-from step_latency import real_frames, run_step  # noqa: E402
-from staf_deploy.step import NetworkStep, zero_state  # noqa: E402
+from bench.common import network_frames
+from bench.experiments.session_step import run_step
+from bench.precision import engines
+from staf_deploy.step import NetworkStep, zero_state
 
 SIZE = (368, 496)
 
@@ -58,7 +62,7 @@ def main():
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--json", type=Path, help="also save the figures here")
     args = parser.parse_args()
-    frames = real_frames(*SIZE, args.steps + args.warmup)
+    frames = network_frames(*SIZE, args.steps + args.warmup)
     print(f"{SIZE[0]} x {SIZE[1]}, {args.steps} steps after {args.warmup} warm-up; "
           f"before = {args.before}, after = {args.after}")
     print(f"{'engine':<16}{'before ms':>10}{'after ms':>10}{'speed-up':>10}{'max field diff':>16}")

@@ -1,0 +1,30 @@
+"""The sections of `python -m bench`, each a module with the interface bench/__main__.py's
+docstring describes."""
+
+import argparse
+import importlib
+from pathlib import Path
+
+SECTIONS = {"latency": "bench.latency", "e2e": "bench.e2e", "decoder": "bench.decoder",
+            "framerate": "bench.framerate", "memory": "bench.memory", "live": "bench.live",
+            "engines": "bench.engines", "precision": "bench.precision",
+            "labelled": "bench.labelled",
+            "peers": "bench.peers"}
+INTERFACE = ("TITLE", "add_arguments", "run", "section")
+
+
+def section_module(name):
+    module = importlib.import_module(SECTIONS[name])
+    missing = [attribute for attribute in INTERFACE if not hasattr(module, attribute)]
+    if missing:
+        raise SystemExit(f"{SECTIONS[name]} does not provide {', '.join(missing)} yet "
+                         "(see python -m bench --help)")
+    return module
+
+
+def section_parser(name, module):
+    parser = argparse.ArgumentParser(prog=f"python -m bench {name}", description=module.__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    module.add_arguments(parser)
+    parser.add_argument("--json", type=Path, help="also save the figures here")
+    return parser

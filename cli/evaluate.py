@@ -1,11 +1,9 @@
 """staf-eval: PoseTrack AP and MOTA of predictions against ground truth."""
 
-from pathlib import Path
-
 import click
 
-from staf_deploy.evaluation import EvaluationError, evaluate, format_report, report_as_json
-from staf_deploy.writers import AtomicOutput, OutputError
+from staf_deploy.atomic import OutputError, write_atomically
+from staf_deploy.evaluation import EvaluationError, Rules, evaluate, format_report, report_as_json
 
 
 class EvaluationFailed(click.ClickException):
@@ -37,7 +35,8 @@ def main(gt_path, pred_path, json_path, no_tracking, corrected):
     standard error says so. --corrected fixes all of these.
     """
     try:
-        report = evaluate(gt_path, pred_path, tracking=not no_tracking, corrected=corrected)
+        report = evaluate(gt_path, pred_path, tracking=not no_tracking,
+                          rules=Rules.CORRECTED if corrected else Rules.POSEVAL)
     except EvaluationError as error:
         raise EvaluationFailed(str(error)) from None
     for warning in report["warnings"]:
@@ -45,16 +44,7 @@ def main(gt_path, pred_path, json_path, no_tracking, corrected):
     click.echo(format_report(report))
     if json_path:
         try:
-            output = AtomicOutput(json_path)
-        except OutputError as error:
-            raise EvaluationFailed(str(error)) from None
-        try:
-            Path(output.temp_path).write_text(report_as_json(report) + "\n")
-        except OSError as error:
-            output.discard()
-            raise EvaluationFailed(f"cannot write {json_path}: {error.strerror}") from None
-        try:
-            output.commit()
+            write_atomically(json_path, report_as_json(report) + "\n")
         except OutputError as error:
             raise EvaluationFailed(str(error)) from None
 

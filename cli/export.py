@@ -37,7 +37,7 @@ def main(model_type, topology, weights, from_model, image_mode_iterations, outpu
     except ImportError:
         raise click.ClickException("staf-export needs PyTorch: pip install torch==2.13.0 "
                                    "'staf[export]'") from None
-    from staf_deploy.writers import OutputError, check_distinct, check_writable
+    from staf_deploy.atomic import OutputError, check_distinct, check_writable
     from staf_export.export import (average_of_graphs, build_step, export_step, model_card,
                                      sha256_of, step_from_graph)
 

@@ -6,7 +6,7 @@ import struct
 
 import cv2
 
-from .writers import AtomicOutput, CommitsOnExit, OutputError
+from .atomic import AtomicOutput, CommitsOnExit, OutputError
 
 _GOLDEN_RATIO_CONJUGATE = 0.618033988749895
 

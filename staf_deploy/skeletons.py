@@ -4,6 +4,8 @@ A skeleton here is the same dictionary a model card carries under "skeleton", so
 runtime reads everything it needs from the card and nothing from this module.
 """
 
+from . import posetrack
+
 COCO18_KEYPOINTS = [
     "nose", "neck", "right_shoulder", "right_elbow", "right_wrist", "left_shoulder",
     "left_elbow", "left_wrist", "right_hip", "right_knee", "right_ankle", "left_hip",
@@ -33,23 +35,6 @@ BODY21A_LIMBS = [
     (1, 19), (19, 20), (5, 12), (2, 9),
 ]
 
-POSETRACK17_JOINTS = [
-    "right_ankle", "right_knee", "right_hip", "left_hip", "left_knee", "left_ankle",
-    "right_wrist", "right_elbow", "right_shoulder", "left_shoulder", "left_elbow", "left_wrist",
-    "head_bottom", "nose", "head_top",
-]
-
-# PoseTrack 2018 is COCO-style: 17 slots, head_bottom and head_top in the eye slots, ears zero.
-POSETRACK18_KEYPOINTS = [
-    "nose", "head_bottom", "head_top", "left_ear", "right_ear", "left_shoulder",
-    "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip",
-    "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle",
-]
-POSETRACK18_SKELETON = [
-    [16, 14], [14, 12], [17, 15], [15, 13], [12, 13], [6, 12], [7, 13], [6, 7], [6, 8],
-    [7, 9], [8, 10], [9, 11], [2, 3], [1, 2], [1, 3], [2, 4], [3, 5], [4, 6], [5, 7],
-]
-
 # Which keypoint of ours stands in each PoseTrack slot (by name); missing ones stay zero.
 _POSETRACK_SOURCES = {
     "COCO-18": {"head_bottom": "neck", "head_top": None},
@@ -73,9 +58,9 @@ def _skeleton(name, keypoints, limbs, paf_channels):
         "limbs": [list(limb) for limb in limbs],
         "paf_channels": [list(pair) for pair in paf_channels],
         "background_channel": len(keypoints),
-        "posetrack17_map": _posetrack_map(name, keypoints, POSETRACK17_JOINTS),
+        "posetrack17_map": _posetrack_map(name, keypoints, posetrack.JOINTS),
         "posetrack18_map": _posetrack_map(
-            name, keypoints, POSETRACK18_KEYPOINTS, zero_slots=("left_ear", "right_ear")),
+            name, keypoints, posetrack.KEYPOINTS, zero_slots=("left_ear", "right_ear")),
     }
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from staf_deploy.field_rendering import render_heatmaps, render_pafs, render_tafs
+from staf_export.field_rendering import render_heatmaps, render_pafs, render_tafs
 from staf_deploy.skeletons import SKELETONS
 
 SKELETON = SKELETONS["COCO-18"]

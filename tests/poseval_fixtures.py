@@ -18,12 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from staf_deploy.evaluation import JOINTS
-from staf_deploy.skeletons import POSETRACK18_KEYPOINTS
+from staf_deploy.posetrack import JOINTS, KEYPOINTS
 
 REPO = Path(__file__).resolve().parents[1]
 POSEVAL_ROOT = REPO.parent / "shared" / "reference" / "poseval"
-CATEGORY = {"id": 1, "name": "person", "supercategory": "person", "keypoints": POSETRACK18_KEYPOINTS}
+CATEGORY = {"id": 1, "name": "person", "supercategory": "person", "keypoints": KEYPOINTS}
 CASES = ("noise", "misses", "false_positives", "id_switches", "ties", "empty_frames", "overlap",
          "unlabelled", "skipped_frames", "absent_joints", "ignore_regions", "everything")
 FRAMES = 8
@@ -133,7 +132,7 @@ def _document(name, number, frames, with_head_boxes):
         for body in frame["people"]:
             keypoints, scores = [0.0] * 51, [0.0] * 17
             for joint, (x, y) in body["joints"].items():
-                slot = POSETRACK18_KEYPOINTS.index(joint)
+                slot = KEYPOINTS.index(joint)
                 keypoints[3 * slot: 3 * slot + 3] = [round(x, 2), round(y, 2), 1]
                 scores[slot] = round(body.get("scores", {}).get(joint, 1.0), 3)
             annotation = {"id": len(annotations), "image_id": frame_id, "category_id": 1,
@@ -164,7 +163,7 @@ def as_posetrack17(document):
             if annotation["image_id"] != image["id"]:
                 continue
             points = []
-            for slot, name in enumerate(POSETRACK18_KEYPOINTS):
+            for slot, name in enumerate(KEYPOINTS):
                 x, y, visible = annotation["keypoints"][3 * slot: 3 * slot + 3]
                 if name in JOINTS and visible:
                     point = {"id": [JOINTS.index(name)], "x": [x], "y": [y]}

@@ -9,7 +9,7 @@ import pytest
 from click.testing import CliRunner
 from onnx import TensorProto, helper
 
-from cli.track import main as staf_track
+from staf_cli.track import main as staf_track
 from conftest import REPO, SHARED_DATA
 
 SAMPLE = REPO / "samples" / "vtest-walkers.mp4"
@@ -139,7 +139,7 @@ def test_render_writes_an_overlay_video(tmp_path):
 
 
 def test_staf_eval_reads_what_staf_track_writes(tmp_path):
-    from cli.evaluate import main as staf_eval
+    from staf_cli.evaluate import main as staf_eval
 
     out = tmp_path / "vtest-walkers.json"
     result, _ = run(SAMPLE, "-o", out, "--max-frames", 3, "--format", "posetrack18")

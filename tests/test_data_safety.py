@@ -21,9 +21,9 @@ import pytest
 from click.testing import CliRunner
 from onnx import TensorProto, helper
 
-from cli.track import main as staf_track
 from conftest import REPO
-from staf_deploy import render, writers
+from staf_cli.track import main as staf_track
+from staf_deploy import formats, render
 from staf_deploy.step import CARD_KEY
 from staf_deploy.step import network_input_size
 
@@ -203,7 +203,7 @@ class DiskFullAfter:
 def inject_full_disk(monkeypatch, space):
     """Every file the writers open shares `space` characters."""
     real_open, left = open, {"left": space}
-    monkeypatch.setattr(writers, "open", lambda *a, **k: DiskFullAfter(real_open(*a, **k), left),
+    monkeypatch.setattr(formats, "open", lambda *a, **k: DiskFullAfter(real_open(*a, **k), left),
                         raising=False)
 
 
@@ -227,13 +227,13 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, request, monkeypat
 
 def test_a_late_full_disk_leaves_no_render_behind(tmp_path, monkeypatch):
     # The tracks' last write fails after the overlay is complete: neither may stay.
-    real_finish = writers.JsonWriter._finish
+    real_finish = formats.JsonWriter._finish
 
     def finish_on_a_full_disk(self):
         real_finish(self)
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-    monkeypatch.setattr(writers.JsonWriter, "_finish", finish_on_a_full_disk)
+    monkeypatch.setattr(formats.JsonWriter, "_finish", finish_on_a_full_disk)
     result, lines = run(SAMPLE, "-o", tmp_path / "t.json", "--render", tmp_path / "r.mp4",
                         "--max-frames", 2, "--height", 184)
     assert_one_line_failure(result, lines, "No space left on device")
@@ -525,9 +525,9 @@ def test_a_thin_strip_video_is_tracked_at_a_bounded_size_with_a_warning(tmp_path
 
 
 def test_multi_scale_cannot_double_the_height_past_its_cap(tmp_path, monkeypatch):
-    import cli.track
+    import staf_cli.track
 
-    monkeypatch.setattr(cli.track, "run", lambda *args: pytest.fail("ran at 4096 high"))
+    monkeypatch.setattr(staf_cli.track, "run", lambda *args: pytest.fail("ran at 4096 high"))
     result = CliRunner().invoke(staf_track, [str(SAMPLE), "-o", str(tmp_path / "t.json"),
                                              "--multi-scale", "--height", "2048"])
     assert result.exit_code == 2 and "1024" in result.output
@@ -573,7 +573,7 @@ def test_a_replaced_output_keeps_its_mode(tmp_path, output_format):
 
 def test_staf_export_refuses_a_missing_folder_as_staf_track_does(tmp_path, paf_weights):
     pytest.importorskip("torch")
-    from cli.export import main as staf_export
+    from staf_cli.export import main as staf_export
 
     for command, args in ((staf_export, ["--weights", str(paf_weights)]), (staf_track, [str(SAMPLE)])):
         result = CliRunner().invoke(command, args + ["-o", str(tmp_path / "missing" / "m.onnx")])
@@ -585,7 +585,7 @@ def test_staf_export_refuses_a_missing_folder_as_staf_track_does(tmp_path, paf_w
 @pytest.mark.parametrize("flag", ["--weights", "--from-model"])
 def test_staf_export_never_writes_over_what_it_reads(tmp_path, flag, request):
     pytest.importorskip("torch")
-    from cli.export import main as staf_export
+    from staf_cli.export import main as staf_export
 
     source = request.getfixturevalue("paf_weights") if flag == "--weights" else DEFAULT_MODEL
     read = tmp_path / source.name
@@ -597,7 +597,7 @@ def test_staf_export_never_writes_over_what_it_reads(tmp_path, flag, request):
 
 def test_staf_export_from_a_file_that_is_not_a_step_graph_is_one_line(tmp_path):
     pytest.importorskip("torch")
-    from cli.export import main as staf_export
+    from staf_cli.export import main as staf_export
 
     model = tmp_path / "notes.onnx"
     model.write_text("not a model")

@@ -7,14 +7,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from staf_deploy.evaluation import (
-    JOINTS, EvaluationError, average_precision, evaluate, format_report, read_sequences)
-from staf_deploy.skeletons import POSETRACK18_KEYPOINTS
-
-try:
-    from staf_cli.evaluate import main as staf_eval
-except ImportError:  # not pip-installed: the package is the cli/ folder of the checkout
-    from cli.evaluate import main as staf_eval
+from staf_cli.evaluate import main as staf_eval
+from staf_deploy.evaluation import EvaluationError, Rules, evaluate, format_report, read_sequences
+from staf_deploy.evaluation.metrics import average_precision
+from staf_deploy.posetrack import JOINTS, KEYPOINTS
 
 # Head box 30 x 40: diagonal 50, head size 30, so a joint matches within 15 px.
 HEAD_BOX = [0, 0, 30, 40]
@@ -67,7 +63,7 @@ def posetrack18(frames, with_head_boxes=True):
         for body in frame["people"]:
             keypoints, scores = [0.0] * 51, [0.0] * 17
             for name, (x, y) in body["joints"].items():
-                slot = POSETRACK18_KEYPOINTS.index(name)
+                slot = KEYPOINTS.index(name)
                 keypoints[3 * slot: 3 * slot + 3] = [x, y, 1]
                 scores[slot] = body["scores"][name]
             annotation = {"image_id": image_id, "track_id": body["track_id"],
@@ -76,7 +72,7 @@ def posetrack18(frames, with_head_boxes=True):
                 annotation["bbox_head"] = body["head_box"]
             annotations.append(annotation)
     return {"images": images, "annotations": annotations,
-            "categories": [{"name": "person", "keypoints": POSETRACK18_KEYPOINTS}]}
+            "categories": [{"name": "person", "keypoints": KEYPOINTS}]}
 
 
 def posetrack17(frames):
@@ -110,7 +106,7 @@ def run(tmp_path, scene, predictions, tracking=True, layout=posetrack18):
     """The corrected rules, which these hand-worked cases check; tests/test_poseval_parity.py
     checks the default (poseval's) rules against poseval itself."""
     return evaluate(write(tmp_path / "gt", scene, layout), write(tmp_path / "pred", predictions, layout),
-                    tracking, corrected=True)
+                    tracking, rules=Rules.CORRECTED)
 
 
 def joint(metric, name):
@@ -264,7 +260,7 @@ def test_both_formats_give_the_same_numbers(tmp_path):
     assert from_2018["mota"]["groups"]["Total"] == pytest.approx(FIVE_OF_SIX)
     assert from_2017 == from_2018
     mixed = evaluate(write(tmp_path / "mixed_gt", scene, posetrack17),
-                     write(tmp_path / "mixed_pred", predictions, posetrack18), corrected=True)
+                     write(tmp_path / "mixed_pred", predictions, posetrack18), rules=Rules.CORRECTED)
     assert mixed == from_2018
 
 
@@ -273,7 +269,7 @@ def test_two_files_are_one_sequence_whatever_their_names(tmp_path):
     gt_file, pred_file = tmp_path / "ground_truth.json", tmp_path / "tracker_output.json"
     gt_file.write_text(json.dumps(posetrack18(scene["seq"])))
     pred_file.write_text(json.dumps(posetrack18(predictions_for(scene)["seq"])))
-    assert evaluate(gt_file, pred_file, corrected=True)["ap"]["groups"]["Total"] == pytest.approx(ALL)
+    assert evaluate(gt_file, pred_file, rules=Rules.CORRECTED)["ap"]["groups"]["Total"] == pytest.approx(ALL)
 
 
 def test_pseudo_ground_truth_derives_head_boxes_from_keypoints(tmp_path):
@@ -289,8 +285,8 @@ def test_pseudo_ground_truth_derives_head_boxes_from_keypoints(tmp_path):
     gt_folder = tmp_path / "gt"
     gt_folder.mkdir()
     (gt_folder / "seq.json").write_text(json.dumps(posetrack18(scene["seq"], with_head_boxes=False)))
-    near_report = evaluate(gt_folder, write(tmp_path / "near", near), corrected=True)
-    far_report = evaluate(gt_folder, write(tmp_path / "far", far), corrected=True)
+    near_report = evaluate(gt_folder, write(tmp_path / "near", near), rules=Rules.CORRECTED)
+    far_report = evaluate(gt_folder, write(tmp_path / "far", far), rules=Rules.CORRECTED)
     assert joint(near_report["ap"], "nose") == pytest.approx(ALL)
     assert joint(far_report["ap"], "nose") == 0.0
     assert near_report["ground_truth"]["pseudo"] is True
@@ -315,7 +311,7 @@ def test_pseudo_ground_truth_legs_only_get_a_head_box_from_their_keypoints_box(t
         json.dumps(posetrack18([dict(frame, people=[legs_only])], with_head_boxes=False)))
     for body, expected in ((near, ALL), (far, 0.0)):
         report = evaluate(gt_folder, write(tmp_path / str(expected), {"seq": [dict(frame, people=[body])]}),
-                          corrected=True)
+                          rules=Rules.CORRECTED)
         assert joint(report["ap"], "left_knee") == expected
         assert report["ground_truth"]["head_boxes_derived_from_keypoints"] == 1
         assert report["ground_truth"]["people_dropped_without_head_box"] == 0
@@ -334,7 +330,7 @@ def test_a_person_without_any_head_box_is_dropped_with_its_matched_prediction(tm
     gt_folder = tmp_path / "gt"
     gt_folder.mkdir()
     (gt_folder / "seq.json").write_text(json.dumps(posetrack18(scene["seq"], with_head_boxes=False)))
-    report = evaluate(gt_folder, write(tmp_path / "pred", predictions), corrected=True)
+    report = evaluate(gt_folder, write(tmp_path / "pred", predictions), rules=Rules.CORRECTED)
     assert report["ground_truth"]["people_dropped_without_head_box"] == 2
     assert report["ground_truth"]["predictions_dropped_with_them"] == 2
     assert report["tracking_counts"]["left_knee"]["num_objects"] == 2
@@ -385,7 +381,7 @@ def test_missing_prediction_scores_raise(tmp_path):
     del pred["annotations"][0]["scores"]
     (tmp_path / "pred.json").write_text(json.dumps(pred))
     with pytest.raises(EvaluationError, match="pred.json: a predicted joint in frame .* has no score"):
-        read_sequences(tmp_path / "pred.json", predictions=True, corrected=True)
+        read_sequences(tmp_path / "pred.json", predictions=True, rules=Rules.CORRECTED)
     # poseval ranks them last with score -9999; so do the default rules, and say so.
     (sequence,) = read_sequences(tmp_path / "pred.json", predictions=True).values()
     assert sequence.frames[0].people[0].scores[0] == -9999

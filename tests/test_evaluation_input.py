@@ -9,13 +9,9 @@ import pytest
 from click.testing import CliRunner
 
 import poseval_fixtures as fixtures
-from staf_deploy.evaluation import evaluate
-from staf_deploy.skeletons import POSETRACK18_KEYPOINTS
-
-try:
-    from staf_cli.evaluate import main as staf_eval
-except ImportError:  # not pip-installed: the package is the cli/ folder of the checkout
-    from cli.evaluate import main as staf_eval
+from staf_cli.evaluate import main as staf_eval
+from staf_deploy.evaluation import Rules, evaluate
+from staf_deploy.posetrack import KEYPOINTS
 
 COCO_KEYPOINTS = [
     "nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder", "right_shoulder",
@@ -100,7 +96,7 @@ def test_keypoints_are_read_by_their_names_in_categories(tmp_path):
     # The same predictions with their slots in another order, and names to say so.
     order = list(reversed(range(17)))
     reordered = copy.deepcopy(predictions)
-    reordered["categories"][0]["keypoints"] = [POSETRACK18_KEYPOINTS[slot] for slot in order]
+    reordered["categories"][0]["keypoints"] = [KEYPOINTS[slot] for slot in order]
     for annotation in reordered["annotations"]:
         keypoints, scores = annotation["keypoints"], annotation["scores"]
         annotation["keypoints"] = [value for slot in order for value in keypoints[3 * slot: 3 * slot + 3]]
@@ -144,7 +140,7 @@ def test_missing_prediction_frames_are_empty_and_flagged(tmp_path):
                                   if annotation["image_id"] != dropped["id"]]
     gt = fixtures.write_documents(tmp_path / "gt", {"seq": ground_truth})
     report = evaluate(gt, fixtures.write_documents(tmp_path / "pred", {"seq": predictions}),
-                      corrected=True)
+                      rules=Rules.CORRECTED)
     assert report["warnings"] == [
         "sequence 'seq': 7 prediction frames for 8 ground-truth frames, which poseval rejects "
         "(missing frames are scored as empty here)"]
@@ -170,7 +166,7 @@ def test_is_labeled_is_ignored_as_poseval_does_and_respected_when_corrected(tmp_
     gt = fixtures.write_documents(tmp_path / "gt", {"seq": ground_truth})
     pred = fixtures.write_documents(tmp_path / "pred", {"seq": predictions})
     assert evaluate(gt, pred)["labelled_frames"] == 8
-    assert evaluate(gt, pred, corrected=True)["labelled_frames"] == 7
+    assert evaluate(gt, pred, rules=Rules.CORRECTED)["labelled_frames"] == 7
 
 
 def test_names_poseval_cannot_read_are_flagged(tmp_path):
@@ -182,7 +178,7 @@ def test_names_poseval_cannot_read_are_flagged(tmp_path):
     pred = fixtures.write_documents(tmp_path / "pred", {"seq": predictions})
     warnings = evaluate(gt, pred)["warnings"]
     assert len(warnings) == 2 and all("poseval cannot read this file: file_name" in w for w in warnings)
-    assert evaluate(gt, pred, corrected=True)["warnings"] == []
+    assert evaluate(gt, pred, rules=Rules.CORRECTED)["warnings"] == []
 
 
 def test_help_documents_both_rules():

@@ -4,7 +4,8 @@ import json
 
 import pytest
 
-from staf_deploy.writers import OutputError, make_writer
+from staf_deploy.atomic import OutputError
+from staf_deploy.formats import make_writer
 from test_writers import FRAMES, MODEL, SKELETON, VIDEO
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from staf_deploy.field_rendering import render_heatmaps
+from staf_export.field_rendering import render_heatmaps
 from staf_deploy.kernels import find_peaks, line_integral, number_of_samples, score_segments
 
 

@@ -46,6 +46,20 @@ def test_staf_deploy_and_staf_track_need_neither_motmetrics_nor_pandas(tmp_path)
     assert [frame["index"] for frame in json.loads(out.read_text())["frames"]] == [0, 1, 2]
 
 
+def test_a_staf_track_run_imports_nothing_of_the_evaluator(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-c",
+         "import sys\n"
+         "from staf_cli.track import main\n"
+         "main(sys.argv[1:], standalone_mode=False)\n"
+         "print(sorted(name for name in sys.modules if name.partition('.')[0] in "
+         "('motmetrics', 'pandas') or name.startswith('staf_deploy.evaluation')))",
+         *map(str, (SAMPLE, "-o", tmp_path / "tracks.json", "--max-frames", 2, "--quiet"))],
+        capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.splitlines()[-1] == "[]"
+
+
 def test_staf_eval_says_how_to_install_the_extra(tmp_path):
     gt, pred = tmp_path / "gt.json", tmp_path / "pred.json"
     scene = two_people_three_frames()

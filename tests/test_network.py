@@ -158,7 +158,7 @@ def test_the_state_memory_gives_the_fields_of_the_concatenated_blocks(model_type
 
 def test_staf_export_averages_the_weights_of_several_graphs(tmp_path):
     from click.testing import CliRunner
-    from cli.export import main as staf_export
+    from staf_cli.export import main as staf_export
 
     steps = [randomised(build_step("II", "B"), seed) for seed in (1, 2)]
     paths = []

@@ -12,17 +12,14 @@ import pytest
 from click.testing import CliRunner
 
 import poseval_fixtures as fixtures
-from staf_deploy.evaluation import JOINTS, evaluate
+from staf_cli.evaluate import main as staf_eval
+from staf_cli.track import main as staf_track
+from staf_deploy.evaluation import Rules, evaluate
+from staf_deploy.formats import PoseTrack18Writer
+from staf_deploy.posetrack import JOINTS
 from staf_deploy.results import FrameResult, Person
 from staf_deploy.skeletons import SKELETONS
-from staf_deploy.writers import PoseTrack18Writer
 
-try:
-    from staf_cli.evaluate import main as staf_eval
-    from staf_cli.track import main as staf_track
-except ImportError:  # not pip-installed: the package is the cli/ folder of the checkout
-    from cli.evaluate import main as staf_eval
-    from cli.track import main as staf_track
 
 SAMPLE = fixtures.REPO / "samples" / "vtest-walkers.mp4"
 
@@ -73,7 +70,7 @@ def test_default_rules_give_poseval_numbers_on_posetrack17_files(tmp_path, case)
 def test_corrected_rules_move_the_numbers_as_the_readme_says(tmp_path, case, metric, direction):
     gt, pred = fixtures.write_case(tmp_path, case, 0)
     default = evaluate(gt, pred)[metric]["groups"]["Total"]
-    corrected = evaluate(gt, pred, corrected=True)[metric]["groups"]["Total"]
+    corrected = evaluate(gt, pred, rules=Rules.CORRECTED)[metric]["groups"]["Total"]
     assert np.sign(corrected - default) == direction, (default, corrected)
 
 
@@ -88,7 +85,7 @@ def test_corrected_rules_keep_the_last_frame(tmp_path):
     gt = fixtures.write_documents(tmp_path / "gt", ground_truth)
     pred = fixtures.write_documents(tmp_path / "pred", predictions)
     assert evaluate(gt, pred)["tracking_counts"]["nose"]["num_switches"] == 0
-    assert evaluate(gt, pred, corrected=True)["tracking_counts"]["nose"]["num_switches"] > 0
+    assert evaluate(gt, pred, rules=Rules.CORRECTED)["tracking_counts"]["nose"]["num_switches"] > 0
 
 
 def frames_of_a_body21a_tracker():
@@ -111,7 +108,8 @@ def test_poseval_reads_our_output_and_scores_it_100_against_itself(tmp_path):
     for folder in ("gt", "pred"):
         (tmp_path / folder).mkdir()
         video = {"path": "/videos/walk.mp4"}
-        with PoseTrack18Writer(tmp_path / folder / "walk.json", video, skeleton) as writer:
+        model = {"name": "staf-body21a", "type": "staf", "topology": "B"}
+        with PoseTrack18Writer(tmp_path / folder / "walk.json", video, model, skeleton) as writer:
             for frame in frames:
                 writer.write(frame)
     reference = fixtures.run_poseval(tmp_path / "gt", tmp_path / "pred", tmp_path / "poseval")
@@ -147,7 +145,7 @@ def test_poseval_reads_staf_track_output_and_staf_eval_agrees(tmp_path, tracked_
         assert reference["joints"]["ap"][index] == pytest.approx(0 if joint == "head_top" else 100)
     assert reference["joints"]["mota"][-1] == pytest.approx(100)
     assert any("head_top" in warning for warning in report["warnings"])
-    corrected = evaluate(gt, pred, corrected=True)
+    corrected = evaluate(gt, pred, rules=Rules.CORRECTED)
     for metric in ("ap", "mota", "precision", "recall"):
         assert corrected[metric]["groups"]["Total"] == pytest.approx(100), metric
 

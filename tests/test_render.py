@@ -7,7 +7,7 @@ import pytest
 from staf_deploy.render import OverlayWriter, track_colour
 from staf_deploy.results import FrameResult, Person
 from staf_deploy.skeletons import SKELETONS
-from staf_deploy.writers import OutputError
+from staf_deploy.atomic import OutputError
 
 SKELETON = SKELETONS["COCO-18"]
 WIDTH, HEIGHT = 320, 240

@@ -195,7 +195,7 @@ def test_model_three_trains_both_its_losses_down(small_footage, paf_weights):
 
 def test_model_three_with_image_mode_is_a_one_line_error_before_any_work(tmp_path, paf_weights):
     from click.testing import CliRunner
-    from cli.train import main as staf_train
+    from staf_cli.train import main as staf_train
 
     with pytest.raises(ValueError, match="no Image Mode"):
         TrainingConfig(model_type="III", image_mode_iterations=3)

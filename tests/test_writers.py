@@ -4,15 +4,17 @@ import os
 import numpy as np
 import pytest
 
+from staf_deploy import posetrack
+from staf_deploy.atomic import OutputError, check_writable
+from staf_deploy.formats import FORMATS, JsonWriter, PoseTrack18Writer, make_writer
 from staf_deploy.results import FrameResult, Person
-from staf_deploy.skeletons import POSETRACK18_KEYPOINTS, POSETRACK18_SKELETON, SKELETONS
-from staf_deploy.writers import (
-    FORMATS, JsonWriter, OutputError, PoseTrack18Writer, check_writable, make_writer)
+from staf_deploy.skeletons import SKELETONS
 
 SKELETON = SKELETONS["BODY_21A"]
 VIDEO = {"path": "/videos/000342_mpii_test.mp4", "width": 640, "height": 480, "fps": 25.0,
          "frame_count": 3}
 MODEL = {"name": "staf-body21a", "type": "staf", "topology": "B"}
+WHOLE_FORMATS = [name for name, writer in FORMATS.items() if not writer.streamed]
 
 
 def person(track_id, score, found):
@@ -67,8 +69,8 @@ def test_posetrack18_round_trip_and_mapping(tmp_path):
     write_all(make_writer("posetrack18", path, VIDEO, MODEL, SKELETON))
     document = json.loads(path.read_text())
     assert document["categories"] == [{"id": 1, "name": "person", "supercategory": "person",
-                                       "keypoints": POSETRACK18_KEYPOINTS,
-                                       "skeleton": POSETRACK18_SKELETON}]
+                                       "keypoints": posetrack.KEYPOINTS,
+                                       "skeleton": posetrack.SKELETON}]
     # poseval's ids: source type 1 (mpii), sequence 342, frame.
     assert document["images"][1] == {
         "id": 10003420001, "file_name": "images/000342_mpii_test/000001.jpg",
@@ -85,7 +87,7 @@ def test_posetrack18_round_trip_and_mapping(tmp_path):
     # head_top - head_bottom = (10, 5): a square of side 11.18, flagged as derived.
     assert first["bbox_head"][2:] == [11.18, 11.18] and first["bbox_head_derived"] is True
     keypoints = np.array(first["keypoints"]).reshape(17, 3)
-    slot = POSETRACK18_KEYPOINTS.index
+    slot = posetrack.KEYPOINTS.index
     # BODY_21A: nose is 0, real_neck (19) stands in for head_bottom, top (20) for head_top.
     assert keypoints[slot("nose")].tolist() == [0.12, 2.46, 1]
     assert keypoints[slot("head_bottom")].tolist() == [190.12, 97.46, 1]
@@ -106,10 +108,10 @@ def test_posetrack18_mapping_for_coco18(tmp_path):
     skeleton = SKELETONS["COCO-18"]
     keypoints = np.array([[10.0 * k, 1.0, 0.5] for k in range(18)])
     path = tmp_path / "out.json"
-    write_all(PoseTrack18Writer(path, VIDEO, skeleton),
+    write_all(PoseTrack18Writer(path, VIDEO, MODEL, skeleton),
               [FrameResult(index=0, time=0.0, people=[Person(3, 0.9, keypoints)])])
     slots = np.array(json.loads(path.read_text())["annotations"][0]["keypoints"]).reshape(17, 3)
-    slot = POSETRACK18_KEYPOINTS.index
+    slot = posetrack.KEYPOINTS.index
     # COCO-18 has no head_top and the ears stay zero; the neck (1) stands in for head_bottom.
     assert slots[slot("head_bottom")].tolist() == [10.0, 1.0, 1]
     assert slots[slot("head_top")].tolist() == [0, 0, 0]
@@ -121,7 +123,7 @@ def test_posetrack18_mapping_for_coco18(tmp_path):
 def test_posetrack18_sequence_of_an_image_pattern(tmp_path):
     video = dict(VIDEO, path="/data/images/val/001001_mpii_test/%06d.jpg")
     path = tmp_path / "out.json"
-    write_all(PoseTrack18Writer(path, video, SKELETON), FRAMES[:1])
+    write_all(PoseTrack18Writer(path, video, MODEL, SKELETON), FRAMES[:1])
     image = json.loads(path.read_text())["images"][0]
     assert image["file_name"] == "images/001001_mpii_test/000000.jpg" and image["id"] == 10010010000
 
@@ -129,7 +131,7 @@ def test_posetrack18_sequence_of_an_image_pattern(tmp_path):
 def test_posetrack18_names_any_other_video_posetrack_style(tmp_path):
     video = dict(VIDEO, path="/videos/cam01.mp4")
     path = tmp_path / "out.json"
-    write_all(PoseTrack18Writer(path, video, SKELETON), FRAMES[:1])
+    write_all(PoseTrack18Writer(path, video, MODEL, SKELETON), FRAMES[:1])
     image = json.loads(path.read_text())["images"][0]
     assert image["file_name"] == "images/000000_mpii_cam01/000000.jpg"
     assert image["id"] == image["frame_id"] == 10000000000 and image["vid_id"] == "000000"
@@ -160,7 +162,7 @@ def test_openpose_into_an_existing_empty_directory(tmp_path):
     assert len(os.listdir(tmp_path / "keypoints")) == 1
 
 
-@pytest.mark.parametrize("format", FORMATS)
+@pytest.mark.parametrize("format", WHOLE_FORMATS)
 def test_failure_mid_way_leaves_nothing(tmp_path, format):
     path = tmp_path / "out"
     with pytest.raises(RuntimeError, match="tracker crashed"):
@@ -171,7 +173,7 @@ def test_failure_mid_way_leaves_nothing(tmp_path, format):
     assert leftovers(tmp_path) == []
 
 
-@pytest.mark.parametrize("format", FORMATS)
+@pytest.mark.parametrize("format", WHOLE_FORMATS)
 def test_failure_keeps_an_earlier_result(tmp_path, format):
     path = tmp_path / "out"
     write_all(make_writer(format, path, VIDEO, MODEL, SKELETON), FRAMES[:1])

@@ -12,7 +12,7 @@ import torch
 
 from staf_deploy.skeletons import SKELETONS
 from staf_deploy.card import CARD_FORMAT, CARD_KEY
-from staf_deploy.writers import AtomicOutput
+from staf_deploy.atomic import AtomicOutput
 from .network import STRIDE, StafStep
 from .weights import load_pretrained
 

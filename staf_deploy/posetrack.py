@@ -1,0 +1,69 @@
+"""The PoseTrack format's facts, shared by the PoseTrack 2018 writer and the evaluator.
+
+PoseTrack 2017 (annolist) has 15 joints, numbered as in JOINTS; PoseTrack 2018 is COCO-style,
+17 keypoint slots (KEYPOINTS), with head_bottom and head_top in the eye slots and the ears
+zero. Sequences are named "NNNNNN_{type}_...", a number then one of SEQUENCE_TYPES, and the
+official evaluator (poseval) reads no other. Pseudo-ground-truth, which has no annotated head
+boxes, gets the square head box of derived_head_box.
+"""
+
+import numpy as np
+
+JOINTS = [
+    "right_ankle", "right_knee", "right_hip", "left_hip", "left_knee", "left_ankle",
+    "right_wrist", "right_elbow", "right_shoulder", "left_shoulder", "left_elbow", "left_wrist",
+    "head_bottom", "nose", "head_top",
+]
+KEYPOINTS = [
+    "nose", "head_bottom", "head_top", "left_ear", "right_ear", "left_shoulder",
+    "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip",
+    "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle",
+]
+SKELETON = [  # limbs between KEYPOINTS, numbered from 1 as COCO's categories number them
+    [16, 14], [14, 12], [17, 15], [15, 13], [12, 13], [6, 12], [7, 13], [6, 7], [6, 8],
+    [7, 9], [8, 10], [9, 11], [2, 3], [1, 2], [1, 3], [2, 4], [3, 5], [4, 6], [5, 7],
+]
+HEAD_JOINTS = ("head_bottom", "nose", "head_top")
+SEQUENCE_TYPES = ("mpii", "bonn", "mpiinew")
+HEAD_BOX_RULE = (
+    "square head box of side |head_top - head_bottom|, else 2 |nose - head_bottom|, "
+    "else 0.6 |left_shoulder - right_shoulder|, else 1/8 of the longer side of the keypoints' box")
+
+_JOINT = {name: index for index, name in enumerate(JOINTS)}
+
+
+def is_sequence_name(name):
+    """Whether `name` is PoseTrack-style, "NNNNNN_mpii_..." (or _bonn_, _mpiinew_)."""
+    parts = name.split("_")
+    return len(parts) > 1 and parts[0].isdigit() and parts[1] in SEQUENCE_TYPES
+
+
+def first_frame_id(sequence_name):
+    """poseval's numeric id of a sequence's frame 0 (T SSSSSS 0000: type, sequence number)."""
+    number, sequence_type = sequence_name.split("_")[:2]
+    return (SEQUENCE_TYPES.index(sequence_type) + 1) * 10**10 + int(number) * 10**4
+
+
+def derived_head_box(joints):
+    """[x, y, w, h] of a square head box from a person's (15, 2) joints, NaN where absent.
+
+    Side: |head_top - head_bottom|, else 2 |nose - head_bottom|, else 0.6 |left_shoulder -
+    right_shoulder|, else 1/8 of the longer side of the box around the keypoints; centred on
+    the head keypoints present, else on the keypoints' box. None when every rule gives 0.
+    """
+    def length(a, b):
+        return float(np.linalg.norm(joints[_JOINT[a]] - joints[_JOINT[b]]))
+
+    present = joints[~np.isnan(joints[:, 0])]
+    if len(present) == 0:
+        return None
+    low, high = present.min(axis=0), present.max(axis=0)
+    sides = [length("head_top", "head_bottom"), 2 * length("nose", "head_bottom"),
+             0.6 * length("left_shoulder", "right_shoulder"), float(np.max(high - low)) / 8]
+    side = next((side for side in sides if side > 0), None)
+    if side is None:
+        return None
+    head = joints[[_JOINT[name] for name in HEAD_JOINTS]]
+    head = head[~np.isnan(head[:, 0])]
+    centre = head.mean(axis=0) if len(head) else (low + high) / 2
+    return [float(centre[0] - side / 2), float(centre[1] - side / 2), side, side]

@@ -69,13 +69,14 @@ def load_peers(names=None):
 
 def fps_on_video(detector, video_path=VTEST, max_frames=150, min_score=0.25):
     """Frames per second of reading and detecting the first max_frames frames of a video, as a
-    whole process would (decode, detect; the session is already built), and the mean number of
-    people per frame scoring at least min_score (0.25, ultralytics' predict default)."""
+    whole process would (decode, detect; the session is already built), the CPU seconds the
+    process spent on them (less swayed than fps by other work on a shared machine), and the mean
+    number of people per frame scoring at least min_score (0.25, ultralytics' predict default)."""
     capture = cv2.VideoCapture(str(video_path))
     if not capture.isOpened():
         raise FileNotFoundError(f"cannot read video {video_path}")
     frames = people = 0
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     while frames < max_frames:
         ok, frame = capture.read()
         if not ok:
@@ -83,9 +84,9 @@ def fps_on_video(detector, video_path=VTEST, max_frames=150, min_score=0.25):
         _, scores = detector.detect(frame)
         people += int((scores >= min_score).sum())
         frames += 1
-    seconds = time.perf_counter() - start
+    seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - start_cpu
     capture.release()
     if not frames:
         raise ValueError(f"{video_path} has no frames")
     return {"name": detector.name, "frames": frames, "seconds": seconds, "fps": frames / seconds,
-            "people_per_frame": people / frames}
+            "cpu_seconds": cpu_seconds, "people_per_frame": people / frames}

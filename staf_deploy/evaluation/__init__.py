@@ -5,8 +5,8 @@ Our own implementation of the PoseTrack protocol, checked against the official e
 
 * the default, Rules.POSEVAL, computes what poseval computes, its quirks included, so that
   the numbers can be compared with published ones;
-* Rules.CORRECTED fixes poseval's bugs (the README's Evaluating section lists every difference
-  and which way it moves each number).
+* Rules.CORRECTED fixes poseval's bugs (each field of Rules is one of them; `staf-eval --help`
+  lists them too).
 
 Input (reader). Ground truth and predictions are PoseTrack 2017 `annolist` JSON or PoseTrack
 2018 COCO-style JSON, a file or a folder with one file per sequence (paired by file name). 2018

@@ -8,8 +8,8 @@ from typing import ClassVar
 class Rules:
     """How each of the official evaluator's (poseval's) quirks is scored; every field that is
     True fixes one. Rules.POSEVAL keeps them all, so the numbers compare with published ones;
-    Rules.CORRECTED (staf-eval --corrected) fixes them all (the README's Evaluating section says
-    which way each fix moves each number)."""
+    Rules.CORRECTED (staf-eval --corrected) fixes them all (tests/test_poseval_parity.py checks
+    which way the fixes move the numbers)."""
 
     POSEVAL: ClassVar["Rules"]
     CORRECTED: ClassVar["Rules"]

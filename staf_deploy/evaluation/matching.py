@@ -13,6 +13,7 @@ PCKH_THRESHOLD = 0.5
 
 @dataclass
 class FramePair:
+    """One ground-truth frame and its predictions, as they are scored."""
     gt_people: list
     pred_people: list
     distances: np.ndarray  # (G, P, 15) normalised distances, NaN where a side lacks the joint
@@ -184,6 +185,13 @@ def _pckh(gt_people, distances):
     return within.sum(axis=2) / gt_joint_counts[:, None]
 
 
+def match(gt_people, distances, rules):
+    """{pred index: gt index} of a frame's people, matched by the rules' way."""
+    if rules.best_pairs_first:
+        return _match_best_pairs_first(gt_people, distances)
+    return _match_best_ground_truth_only(gt_people, distances)
+
+
 def _match_best_pairs_first(gt_people, distances):
     """Greedy one-to-one matching, best PCKh first; returns {pred index: gt index}.
 
@@ -201,13 +209,6 @@ def _match_best_pairs_first(gt_people, distances):
             matches[pred_index] = gt_index
             used_gt.add(gt_index)
     return matches
-
-
-def match(gt_people, distances, rules):
-    """{pred index: gt index} of a frame's people, matched by the rules' way."""
-    if rules.best_pairs_first:
-        return _match_best_pairs_first(gt_people, distances)
-    return _match_best_ground_truth_only(gt_people, distances)
 
 
 def _match_best_ground_truth_only(gt_people, distances):

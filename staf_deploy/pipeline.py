@@ -102,6 +102,9 @@ class Tracker:
         self.shot_changes += 1
 
     def track_frame(self, frame, index=0, time=0.0):
+        """The FrameResult of the next frame (BGR) of the video, `time` seconds into it. Its
+        timings: "network" (the step, resizing included), "decode" (poses, mapped to source
+        pixels), "appearance" (where computed), "track"; shot detection is in none of them."""
         if self.shots is not None and self.shots.update(frame):
             self.shot_change()
         # The tracker's clock: the frame's time, or frames at ASSUMED_FPS where the time does

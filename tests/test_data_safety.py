@@ -24,7 +24,7 @@ from onnx import TensorProto, helper
 from conftest import REPO
 from staf_cli.track import main as staf_track
 from staf_deploy import formats, render
-from staf_deploy.step import CARD_KEY
+from staf_deploy.card import CARD_KEY
 from staf_deploy.step import network_input_size
 
 SAMPLE = REPO / "samples" / "vtest-walkers.mp4"

@@ -81,6 +81,19 @@ def test_a_result_carries_every_decoded_pose_and_the_stage_timings(tmp_path):
     assert set(without_looks.track_frame(frame).timings) == {"network", "decode", "track"}
 
 
+
+def test_the_model_card_is_read_once_per_run(one_walker, monkeypatch):
+    import staf_deploy.card
+
+    _, graph = one_walker
+    parsed = []
+    parse_card = staf_deploy.card.parse_card
+    monkeypatch.setattr(staf_deploy.card, "parse_card",
+                        lambda text: parsed.append(text) or parse_card(text))
+    Tracker(TrackOptions(model=graph, provider="cpu", height=FRAME_HW[0]))
+    assert len(parsed) == 1
+
+
 @needs_data
 def test_exposure_steps_and_a_flare_change_nothing(one_walker):
     poses, graph = one_walker

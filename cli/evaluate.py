@@ -1,4 +1,6 @@
-"""staf-eval: PoseTrack AP and MOTA of predictions against ground truth."""
+"""staf-eval: PoseTrack AP and MOTA, or COCO keypoint AP, of predictions against ground truth."""
+
+import json
 
 import click
 
@@ -10,9 +12,14 @@ class EvaluationFailed(click.ClickException):
     exit_code = 2
 
 
-@click.command()
-@click.option("--gt", "gt_path", required=True,
+@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("--gt", "gt_path", default=None,
               help="Ground truth: a PoseTrack 2017/2018 JSON file, or a folder with one per sequence.")
+@click.option("--coco", "coco_path", default=None,
+              help="Instead of --gt: COCO-style keypoint ground truth (any skeleton; keypoints "
+                   "are mapped to COCO-17 by name, only the limbs scored where it differs). "
+                   "--pred is then COCO keypoint results (staf-track --format coco), and the "
+                   "ten COCO OKS figures are printed.")
 @click.option("--pred", "pred_path", required=True,
               help="Predictions in either format: a file, or a folder with the same file names.")
 @click.option("--json", "json_path", default=None, help="Also write every figure to this JSON file.")
@@ -23,7 +30,7 @@ class EvaluationFailed(click.ClickException):
                    "positives, best pairs matched first, tied scores as one threshold, joints "
                    "absent from the ground truth left out, is_labeled respected. Not comparable "
                    "with published numbers.")
-def main(gt_path, pred_path, json_path, no_tracking, corrected):
+def main(gt_path, coco_path, pred_path, json_path, no_tracking, corrected):
     """Evaluate pose estimation (AP, PCKh@0.5) and tracking (MOTA) the PoseTrack way.
 
     By default the numbers are those of the official evaluator, poseval, with its quirks: the
@@ -33,7 +40,17 @@ def main(gt_path, pred_path, json_path, no_tracking, corrected):
     tied scores ranked one by one, and joints absent from the ground truth scoring AP 0 in
     Total. Where poseval would reject the input, or pair its frames otherwise, a warning on
     standard error says so. --corrected fixes all of these.
+
+    With --coco GT.json, the standard COCO keypoint figures (OKS AP, AP50, AP75, AR, ...)
+    through pycocotools (pip install "staf[eval]").
     """
+    if (gt_path is None) == (coco_path is None):
+        raise click.UsageError("give one of --gt (PoseTrack) and --coco (COCO keypoints)")
+    if coco_path is not None:
+        if no_tracking or corrected:
+            raise click.UsageError("--no-tracking and --corrected are PoseTrack options; "
+                                   "--coco takes neither")
+        return _coco(coco_path, pred_path, json_path)
     try:
         report = evaluate(gt_path, pred_path, tracking=not no_tracking,
                           rules=Rules.CORRECTED if corrected else Rules.POSEVAL)
@@ -45,6 +62,23 @@ def main(gt_path, pred_path, json_path, no_tracking, corrected):
     if json_path:
         try:
             write_atomically(json_path, report_as_json(report) + "\n")
+        except OutputError as error:
+            raise EvaluationFailed(str(error)) from None
+
+
+def _coco(gt_path, pred_path, json_path):
+    from staf_deploy.evaluation.coco import CocoEvaluationError, evaluate_files, format_report
+
+    try:
+        report = evaluate_files(gt_path, pred_path)
+    except CocoEvaluationError as error:
+        raise EvaluationFailed(str(error)) from None
+    click.echo(format_report(report))
+    if json_path:
+        try:
+            figures = {name: None if value != value else value  # NaN: no ground truth there
+                       for name, value in report["figures"].items()}
+            write_atomically(json_path, json.dumps(report | {"figures": figures}, indent=2) + "\n")
         except OutputError as error:
             raise EvaluationFailed(str(error)) from None
 

@@ -73,7 +73,9 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
 @click.option("--format", "output_format", type=click.Choice(list(FORMATS)), default="json",
               show_default=True, help="json: one document; posetrack18: COCO-style PoseTrack "
               "2018; openpose: one file per frame as OpenPose's --write_json; jsonl: a header "
-              "line, then one line per frame, each written as soon as it is tracked.")
+              "line, then one line per frame, each written as soon as it is tracked; coco: COCO "
+              "keypoint results (every person found, COCO-17), for staf-eval --coco or "
+              "pycocotools.")
 @click.option("--render", type=click.Path(), default=None,
               help="Also write an overlay video (skeletons coloured by id) to this .mp4.")
 @click.option("--start", type=click.IntRange(0), default=0, show_default=True,
@@ -95,6 +97,8 @@ def main(video, output, model, provider, precision, height, multi_scale, output_
     """Track the 2D pose of everyone in VIDEO and write the tracks to OUTPUT.
 
     VIDEO is a file, a camera index (0) or a stream URL (rtsp://, http://, https://, ...).
+    It may also be an image or a folder of images: each image is then a photo of its own
+    (nothing is carried from one to the next), in file-name order.
     A live source is read without falling behind: the tracker always takes the newest frame
     and the others are counted as dropped. It runs until --max-frames, --duration, Ctrl-C
     (exit 0), or until the stream is lost for --retry-for seconds (exit 1); with --format
@@ -196,16 +200,21 @@ def _checking_for_stops(frames):
 
 def run(video_path, output, options, *, output_format="json", render=None, start=0,
         max_frames=None, quiet=False):
-    """Track a video file with a staf_deploy.pipeline.TrackOptions; the summary line."""
+    """Track a video file, an image or a folder of images with a
+    staf_deploy.pipeline.TrackOptions; the summary line."""
+    from dataclasses import replace
+
     from tqdm import tqdm
 
     from staf_deploy.pipeline import Tracker
     from staf_deploy.prefetch import prefetched
-    from staf_deploy.video import VideoError, open_video
+    from staf_deploy.video import VideoError, open_source
 
     _check_outputs(output, output_format, render, video_path, options.model)
-    source = open_video(video_path)
-    tracker = Tracker(options)
+    source = open_source(video_path)
+    if source.stills and render is not None:
+        raise click.UsageError("--render writes a video: it needs a video, not images")
+    tracker = Tracker(replace(options, stills=source.stills))
     remaining = max(source.frame_count - start, 0) or None
     total = min(filter(None, (remaining, max_frames)), default=None)
     people_per_frame, tracks, frames_done = [], set(), 0
@@ -233,8 +242,11 @@ def run(video_path, output, options, *, output_format="json", render=None, start
             finished.finish()
         _raise_if_stopped()
     elapsed = time.perf_counter() - started
-    return (f"{frames_done} frames, {statistics.mean(people_per_frame):.1f} people per frame, "
-            f"{len(tracks)} tracks, {frames_done / elapsed:.1f} fps on {tracker.network.engine}; "
+    found = (f"{frames_done} images, {statistics.mean(people_per_frame):.1f} people per image"
+             if source.stills else
+             f"{frames_done} frames, {statistics.mean(people_per_frame):.1f} people per frame, "
+             f"{len(tracks)} tracks")
+    return (f"{found}, {frames_done / elapsed:.1f} fps on {tracker.network.engine}; "
             f"wrote {output}"
             + (f" and {render}" if render is not None else ""))
 

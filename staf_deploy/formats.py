@@ -1,4 +1,5 @@
-"""The track formats: STAF's own JSON, PoseTrack 2018 JSON, OpenPose-style per-frame JSON, JSON Lines.
+"""The track formats: STAF's own JSON, PoseTrack 2018 JSON, OpenPose-style per-frame JSON, JSON
+Lines, COCO keypoint results.
 
 FORMATS maps each --format name to its writer; make_writer makes one. Every format but JSON
 Lines is written whole or not at all (atomic.AtomicOutput); JSON Lines is streamed as it goes,
@@ -12,7 +13,7 @@ import re
 
 import numpy as np
 
-from . import posetrack
+from . import coco, posetrack
 from .atomic import AtomicOutput, CommitsOnExit, StreamedOutput
 
 
@@ -310,8 +311,45 @@ class JsonLinesWriter(TrackWriter):
         self._output.release()
 
 
+class CocoWriter(_TextFileWriter):
+    """COCO keypoint results, the list that pycocotools and `staf-eval --coco` score: every
+    decoded person of every frame (FrameResult.detections, tracked or not), its keypoints mapped
+    to COCO-17 by name, with its score. image_id is the frame's index; for images it is the
+    file name's number where the name is one (COCO's 000000000785.jpg is 785), and each result
+    also gives the image's file_name, which staf-eval --coco matches by."""
+
+    def __init__(self, path, video_info, model_info, skeleton):
+        self._names = skeleton["keypoints"]
+        self._frame_names = video_info.get("frame_names")
+        self._separator = "\n"
+        super().__init__(path)
+
+    def _start(self):
+        super()._start()
+        self._file.write("[")
+
+    def _write(self, frame_result):
+        image = {"image_id": int(frame_result.index)}
+        if self._frame_names is not None:
+            name = self._frame_names[frame_result.index]
+            stem = os.path.splitext(name)[0]
+            image = {"image_id": int(stem) if stem.isdigit() else int(frame_result.index),
+                     "file_name": name}
+        detections = frame_result.detections
+        for keypoints, score in zip(coco.to_coco17(detections.keypoints, self._names),
+                                    detections.scores):
+            keypoints = [round(float(v), 2) for v in keypoints.ravel()]
+            self._file.write(self._separator + _dumps(
+                image | {"category_id": 1, "keypoints": keypoints, "score": round(float(score), 4)}))
+            self._separator = ",\n"
+
+    def _finish(self):
+        self._file.write("\n]\n")
+        super()._finish()
+
+
 FORMATS = {"json": JsonWriter, "posetrack18": PoseTrack18Writer, "openpose": OpenPoseWriter,
-           "jsonl": JsonLinesWriter}
+           "jsonl": JsonLinesWriter, "coco": CocoWriter}
 
 
 def make_writer(format, path, video_info, model_info, skeleton):

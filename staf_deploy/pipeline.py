@@ -36,6 +36,8 @@ class TrackOptions:
     for re-identification by looks, unless tracker.keep_tracks_at_shot_change is False).
     reidentify_by_appearance: describe each person's looks (colour histograms) for the
     tracker to re-identify lost tracklets by.
+    stills: every frame is a photo of its own (staf_deploy.video.ImageSource), tracked as a
+    first frame: no state, no tracklets carried from the one before.
     tracker, decoder: the tracker's and the decoder's thresholds.
     """
     model: str | Path | None = None
@@ -46,6 +48,7 @@ class TrackOptions:
     threads: int = 0
     detect_shots: bool = True
     reidentify_by_appearance: bool = True
+    stills: bool = False
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
     decoder: DecoderOptions = field(default_factory=DecoderOptions)
 
@@ -105,7 +108,9 @@ class Tracker:
         """The FrameResult of the next frame (BGR) of the video, `time` seconds into it. Its
         timings: "network" (the step, resizing included), "decode" (poses, mapped to source
         pixels), "appearance" (where computed), "track"; shot detection is in none of them."""
-        if self.shots is not None and self.shots.update(frame):
+        if self.options.stills:
+            self.reset()
+        elif self.shots is not None and self.shots.update(frame):
             self.shot_change()
         # The tracker's clock: the frame's time, or frames at ASSUMED_FPS where the time does
         # not move on (frames given without times).

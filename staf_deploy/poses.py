@@ -144,14 +144,14 @@ class DecoderOptions:
     # Pairs of peaks further apart than this fraction of the grid's height are not scored as a
     # limb. A person filling the picture has thighs and shins of up to half its height; in a
     # crowd such pairs are most of the decoder's work.
-    max_limb_length: float = 0.35
+    max_limb_length: float = 0.5
     # A person needs min_parts keypoints and a mean score (OpenPose's: keypoint confidences plus
     # limb scores, over keypoints) of min_person_score (OpenPose: 3, 0.4).
     min_parts: int = 3
     min_person_score: float = 0.4
     # The score a person is reported and ranked by: "keypoints" (the sum of its keypoint
     # confidences over the skeleton's keypoints) or "openpose" (the mean score above).
-    person_score: str = "openpose"
+    person_score: str = "keypoints"
     # Transitivity (the paper's Eq. for L^{t,n}): a candidate limb k -> k' gets the score
     # (1 - alpha) * TAF(K_k of tracklet n at t-1 -> K_k' at t) + alpha * PAF(K_k -> K_k' at t),
     # n being the tracklet whose keypoint k at t-1 lies within transitivity_radius of the
@@ -163,9 +163,8 @@ class DecoderOptions:
 
     @classmethod
     def openpose(cls):
-        """OpenPose's PAF fraction (0.8) and person score, with limbs of up to 0.35 of the
-        grid's height."""
-        return cls(paf_min_fraction=0.8, max_limb_length=0.35, person_score="openpose")
+        """OpenPose's person score, with limbs of up to 0.35 of the grid's height."""
+        return cls(max_limb_length=0.35, person_score="openpose")
 
 
 class Poses(NamedTuple):

@@ -1,4 +1,4 @@
-"""Reading frames from a video file, and telling when the shot changes."""
+"""Reading frames from a video file or from images, and telling when the shot changes."""
 
 import os
 import warnings
@@ -20,6 +20,8 @@ class CorruptFrameWarning(UserWarning):
 
 class VideoSource:
     """A video file's properties, and its frames (each call to frames() reads the file afresh)."""
+
+    stills = False  # its frames are one video's
 
     def __init__(self, path, width, height, fps, frame_count):
         self.path = path
@@ -117,6 +119,73 @@ def open_video(path):
     # The decoded frame, not the container's header, says the size (rotation metadata is applied).
     height, width = frame.shape[:2]
     return VideoSource(path, width, height, fps, frame_count)
+
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
+
+
+class ImageSource:
+    """Images, each a photo of its own: an image file, or a folder's images in name order.
+
+    Each is tracked as a first frame (TrackOptions.stills); info() also names every image
+    ("frame_names"), for the writers that say which image a pose is in."""
+
+    stills = True
+
+    def __init__(self, path, names):
+        self.path = path
+        self.names = names  # paths of the images, in order
+        first = next((image for image in map(cv2.imread, names) if image is not None), None)
+        if first is None:
+            raise VideoError(
+                f"{path}: not an image, or in a format that cannot be read" if len(names) == 1
+                else f"{path}: none of its {len(names)} images can be read")
+        self.height, self.width = first.shape[:2]  # the first readable image's
+        self.fps = 0.0
+        self.frame_count = len(names)
+
+    def info(self):
+        return {"path": self.path, "width": self.width, "height": self.height, "fps": 0.0,
+                "frame_count": self.frame_count,
+                "frame_names": [os.path.basename(name) for name in self.names]}
+
+    def frames(self, start=0, max_frames=None):
+        """Yield (index, 0.0, bgr_image); an image that cannot be read is skipped with a
+        CorruptFrameWarning."""
+        stop = None if max_frames is None else start + max_frames
+        for index, name in enumerate(self.names[start:stop], start):
+            image = cv2.imread(name)
+            if image is None:
+                warnings.warn(f"{name}: cannot be read as an image; skipped", CorruptFrameWarning)
+                continue
+            yield index, 0.0, image
+
+
+def is_images(path):
+    """Whether `path` names images rather than a video: a folder, or a file with an image's
+    suffix."""
+    path = os.fspath(path)
+    return os.path.isdir(path) or os.path.splitext(path)[1].lower() in IMAGE_SUFFIXES
+
+
+def open_images(path):
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise VideoError(f"{path}: no such file")
+    if os.path.isdir(path):
+        names = sorted(os.path.join(path, name) for name in os.listdir(path)
+                       if os.path.splitext(name)[1].lower() in IMAGE_SUFFIXES)
+        if not names:
+            raise VideoError(f"{path}: a folder without images "
+                             f"({', '.join(IMAGE_SUFFIXES)})")
+    else:
+        names = [path]
+    return ImageSource(path, names)
+
+
+def open_source(path):
+    """An ImageSource for images, else a VideoSource."""
+    return open_images(path) if is_images(path) else open_video(path)
 
 
 def _open_capture(path):

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from staf_deploy import coco as coco_format
 from staf_deploy.evaluation import coco
 
 pytest.importorskip("pycocotools")
@@ -24,7 +25,7 @@ def _person17(x0=100.0, y0=100.0):
               "right_wrist": (15, 100), "left_hip": (62, 110), "right_hip": (38, 110),
               "left_knee": (63, 150), "right_knee": (37, 150), "left_ankle": (64, 195),
               "right_ankle": (36, 195)}
-    return np.array([[x0 + x, y0 + y, 2.0] for x, y in (layout[n] for n in coco.COCO17_KEYPOINTS)])
+    return np.array([[x0 + x, y0 + y, 2.0] for x, y in (layout[n] for n in coco_format.KEYPOINTS)])
 
 
 def _write_gt(tmp_path, names, people, area=None, image_extra=None):
@@ -50,17 +51,17 @@ def _result(keypoints17, score=0.9):
 
 
 def test_names_are_mapped_to_coco17_whatever_their_spelling():
-    slots = coco.coco17_map(AIC_NAMES)
-    assert slots[coco.COCO17_KEYPOINTS.index("right_shoulder")] == 0
-    assert slots[coco.COCO17_KEYPOINTS.index("left_ankle")] == 11
-    assert slots[coco.COCO17_KEYPOINTS.index("nose")] == -1
-    assert coco.scored_joints(AIC_NAMES) == coco.LIMB_JOINTS
-    assert coco.scored_joints(coco.COCO17_KEYPOINTS) == coco.COCO17_KEYPOINTS
+    slots = coco_format.slots_of(AIC_NAMES)
+    assert slots[coco_format.KEYPOINTS.index("right_shoulder")] == 0
+    assert slots[coco_format.KEYPOINTS.index("left_ankle")] == 11
+    assert slots[coco_format.KEYPOINTS.index("nose")] == -1
+    assert coco.scored_joints(AIC_NAMES) == coco_format.LIMB_JOINTS
+    assert coco.scored_joints(coco_format.KEYPOINTS) == coco_format.KEYPOINTS
 
 
 def test_the_ground_truth_against_itself_scores_100(tmp_path):
     person = _person17()
-    images, annotations, _ = _write_gt(tmp_path, coco.COCO17_KEYPOINTS, [person], area=10000.0)
+    images, annotations, _ = _write_gt(tmp_path, coco_format.KEYPOINTS, [person], area=10000.0)
     figures = coco.evaluate(images, annotations, [_result(person)])
     assert figures["AP"] == pytest.approx(100.0)
     assert figures["AR"] == pytest.approx(100.0)
@@ -69,14 +70,14 @@ def test_the_ground_truth_against_itself_scores_100(tmp_path):
 def test_a_skeleton_other_than_coco17_is_scored_on_the_limbs_only(tmp_path):
     person = _person17()
     aic = np.zeros((len(AIC_NAMES), 3))
-    slots = coco.coco17_map(AIC_NAMES)
+    slots = coco_format.slots_of(AIC_NAMES)
     for slot, index in enumerate(slots):
         if index >= 0:
             aic[index] = person[slot]
     aic[12] = [150.0, 90.0, 2.0]  # head top and neck: no COCO-17 counterpart
     aic[13] = [150.0, 135.0, 2.0]
     images, annotations, scored = _write_gt(tmp_path, AIC_NAMES, [aic], area=10000.0)
-    assert scored == coco.LIMB_JOINTS
+    assert scored == coco_format.LIMB_JOINTS
     assert annotations[0]["num_keypoints"] == 12
     wrong_head = person.copy()
     wrong_head[:5, :2] += 300.0  # far off, and not scored
@@ -95,7 +96,7 @@ def test_oks_thresholds_match_a_hand_computed_displacement(tmp_path):
     d = next(d for d in np.arange(1.0, 60.0, 0.5) if 0.55 < oks(d) < 0.7)
     moved = person.copy()
     moved[:, 0] += d
-    images, annotations, _ = _write_gt(tmp_path, coco.COCO17_KEYPOINTS, [person], area=area)
+    images, annotations, _ = _write_gt(tmp_path, coco_format.KEYPOINTS, [person], area=area)
     figures = coco.evaluate(images, annotations, [_result(moved)])
     assert figures["AP50"] == pytest.approx(100.0)
     assert figures["AP75"] == pytest.approx(0.0)
@@ -105,13 +106,13 @@ def test_oks_thresholds_match_a_hand_computed_displacement(tmp_path):
 
 
 def test_a_box_without_area_gets_the_coco_ratio_of_its_box(tmp_path):
-    images, annotations, _ = _write_gt(tmp_path, coco.COCO17_KEYPOINTS, [_person17()])
+    images, annotations, _ = _write_gt(tmp_path, coco_format.KEYPOINTS, [_person17()])
     assert annotations[0]["area"] == pytest.approx(coco.AREA_PER_BOX_AREA * 100.0 * 200.0)
 
 
 def test_a_false_positive_ranked_above_the_true_person_lowers_ap(tmp_path):
     person = _person17()
-    images, annotations, _ = _write_gt(tmp_path, coco.COCO17_KEYPOINTS, [person], area=10000.0)
+    images, annotations, _ = _write_gt(tmp_path, coco_format.KEYPOINTS, [person], area=10000.0)
     stray = _person17(250.0, 150.0)
     first = coco.evaluate(images, annotations, [_result(person, 0.9), _result(stray, 0.1)])
     second = coco.evaluate(images, annotations, [_result(person, 0.1), _result(stray, 0.9)])
@@ -122,7 +123,7 @@ def test_a_false_positive_ranked_above_the_true_person_lowers_ap(tmp_path):
 def test_predicted_keypoints_inside_ignore_regions_are_dropped(tmp_path):
     person = _person17()
     region = {"ignore_regions_x": [[240, 360, 360, 240]], "ignore_regions_y": [[140, 140, 360, 360]]}
-    images, annotations, _ = _write_gt(tmp_path, coco.COCO17_KEYPOINTS, [person], area=10000.0,
+    images, annotations, _ = _write_gt(tmp_path, coco_format.KEYPOINTS, [person], area=10000.0,
                                        image_extra=region)
     stray = _person17(250.0, 150.0)  # wholly inside the region: not a false positive
     figures = coco.evaluate(images, annotations, [_result(person, 0.1), _result(stray, 0.9)])
@@ -130,7 +131,7 @@ def test_predicted_keypoints_inside_ignore_regions_are_dropped(tmp_path):
 
 
 def test_a_result_for_an_unknown_image_is_one_clear_error(tmp_path):
-    images, annotations, _ = _write_gt(tmp_path, coco.COCO17_KEYPOINTS, [_person17()])
+    images, annotations, _ = _write_gt(tmp_path, coco_format.KEYPOINTS, [_person17()])
     with pytest.raises(coco.CocoEvaluationError, match="image_id 8"):
         coco.evaluate(images, annotations, [_result(_person17()) | {"image_id": 8}])
 
@@ -144,7 +145,7 @@ def test_a_file_that_is_not_coco_ground_truth_is_one_clear_error(tmp_path):
 
 def test_no_ground_truth_in_a_size_range_is_nan_not_zero(tmp_path):
     person = _person17()
-    images, annotations, _ = _write_gt(tmp_path, coco.COCO17_KEYPOINTS, [person], area=5000.0)
+    images, annotations, _ = _write_gt(tmp_path, coco_format.KEYPOINTS, [person], area=5000.0)
     figures = coco.evaluate(images, annotations, [_result(person)])
     assert figures["AP_medium"] == pytest.approx(100.0)  # 32^2 to 96^2 px is COCO's "medium"
     assert math.isnan(figures["AP_large"])

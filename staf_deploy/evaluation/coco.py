@@ -15,16 +15,12 @@ The ten figures are pycocotools' (`pip install "staf[eval]"`).
 import contextlib
 import io
 import json
-import re
+import os
 
 import numpy as np
 
-COCO17_KEYPOINTS = [
-    "nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder", "right_shoulder",
-    "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip",
-    "left_knee", "right_knee", "left_ankle", "right_ankle",
-]
-LIMB_JOINTS = COCO17_KEYPOINTS[5:]
+from ..coco import KEYPOINTS, LIMB_JOINTS, keypoint_name, to_coco17
+
 # pycocotools' per-keypoint OKS constants, in COCO-17 order.
 OKS_SIGMAS = np.array([.26, .25, .25, .35, .35, .79, .79, .72, .72, .62, .62, 1.07, 1.07, .87,
                        .87, .89, .89]) / 10.0
@@ -37,30 +33,10 @@ class CocoEvaluationError(Exception):
     """A ground-truth or results file that cannot be scored (one line, meant for users)."""
 
 
-def keypoint_name(name):
-    """'Right-shoulder', 'Right Shoulder' and 'right_shoulder' are one name."""
-    return re.sub(r"[\s\-]+", "_", name.strip().lower())
-
-
-def coco17_map(names):
-    """For each COCO-17 slot, the index of the same-named keypoint in `names`, or -1."""
-    position = {keypoint_name(n): i for i, n in enumerate(names)}
-    return np.array([position.get(n, -1) for n in COCO17_KEYPOINTS], dtype=np.int64)
-
-
 def scored_joints(names):
     """The COCO-17 slots a ground truth with these keypoint names is scored on."""
     normalised = [keypoint_name(n) for n in names]
-    return list(COCO17_KEYPOINTS) if normalised == COCO17_KEYPOINTS else list(LIMB_JOINTS)
-
-
-def to_coco17(keypoints, names):
-    """(N, len(names), 3) keypoints -> (N, 17, 3) in COCO-17 order, zeros where not mapped."""
-    keypoints = np.asarray(keypoints, dtype=np.float64).reshape(len(keypoints), len(names), 3)
-    slots = coco17_map(names)
-    out = np.zeros((len(keypoints), len(COCO17_KEYPOINTS), 3))
-    out[:, slots >= 0] = keypoints[:, slots[slots >= 0]]
-    return out
+    return list(KEYPOINTS) if normalised == KEYPOINTS else list(LIMB_JOINTS)
 
 
 def read_ground_truth(path):
@@ -81,7 +57,7 @@ def read_ground_truth(path):
         raise CocoEvaluationError(f"{path}: expected one category with keypoints")
     names = people[0]["keypoints"]
     scored = scored_joints(names)
-    unscored = np.array([n not in scored for n in COCO17_KEYPOINTS])
+    unscored = np.array([n not in scored for n in KEYPOINTS])
     annotations = []
     for number, annotation in enumerate(data["annotations"]):
         keypoints = to_coco17([annotation["keypoints"]], names)[0]
@@ -127,6 +103,39 @@ def drop_ignored(keypoints, regions):
     return (keypoints[:, :, 2] > 0).any(axis=1)
 
 
+def read_results(path):
+    """A COCO keypoint results file: a JSON list of {image_id or file_name, keypoints (51
+    numbers), score}."""
+    try:
+        with open(path) as file:
+            results = json.load(file)
+    except (OSError, ValueError) as error:
+        raise CocoEvaluationError(f"{path}: cannot read results ({error})") from None
+    if not isinstance(results, list) or not all(
+            isinstance(r, dict) and len(r.get("keypoints", ())) == 3 * len(KEYPOINTS)
+            and isinstance(r.get("score"), (int, float))
+            and ("image_id" in r or "file_name" in r) for r in results):
+        raise CocoEvaluationError(f"{path}: not COCO keypoint results (a list of objects with "
+                                  "image_id or file_name, 51 keypoint numbers and a score)")
+    return results
+
+
+def with_image_ids(images, results):
+    """Results that name their image by file name (as staf-track --format coco does for
+    images) get the ground truth's id of the image with that file name."""
+    ids = {os.path.basename(image["file_name"]): image["id"] for image in images}
+    named = []
+    for result in results:
+        if "file_name" in result:
+            name = os.path.basename(result["file_name"])
+            if name not in ids:
+                raise CocoEvaluationError(f"a result names image {name}, which the ground "
+                                          "truth does not have")
+            result = result | {"image_id": ids[name]}
+        named.append(result)
+    return named
+
+
 def evaluate(images, annotations, results):
     """pycocotools' ten keypoint figures (as percentages) for COCO-17 `results`, each a dict
     with image_id, keypoints (51 numbers), score; and the matched OKS per ground-truth person
@@ -139,7 +148,7 @@ def evaluate(images, annotations, results):
                                   "pip install \"staf[eval]\"") from None
     by_image = {image["id"]: image for image in images}
     kept = []
-    for result in results:
+    for result in with_image_ids(images, results):
         if result["image_id"] not in by_image:
             raise CocoEvaluationError(f"a result names image_id {result['image_id']}, "
                                       "which the ground truth does not have")
@@ -150,7 +159,7 @@ def evaluate(images, annotations, results):
     ground_truth.dataset = {
         "images": [{k: v for k, v in image.items() if k != "ignore_regions"} for image in images],
         "annotations": annotations,
-        "categories": [{"id": 1, "name": "person", "keypoints": COCO17_KEYPOINTS}]}
+        "categories": [{"id": 1, "name": "person", "keypoints": KEYPOINTS}]}
     with contextlib.redirect_stdout(io.StringIO()):
         ground_truth.createIndex()
         if not kept:
@@ -164,3 +173,22 @@ def evaluate(images, annotations, results):
     # pycocotools gives -1 where no ground truth falls in a size range.
     return {name: 100.0 * float(value) if value >= 0 else float("nan")
             for name, value in zip(SUMMARY, evaluation.stats)}
+
+
+def evaluate_files(gt_path, results_path):
+    """The ten figures of a results file against a ground-truth file, and what was scored."""
+    images, annotations, scored = read_ground_truth(gt_path)
+    figures = evaluate(images, annotations, read_results(results_path))
+    people = sum(annotation["num_keypoints"] > 0 for annotation in annotations)
+    return {"figures": figures, "images": len(images), "people": people, "joints": scored}
+
+
+def format_report(report):
+    """The figures as lines: what was scored, then one line per figure, in percent."""
+    joints = "all 17 COCO keypoints" if len(report["joints"]) == len(KEYPOINTS) else \
+        f"the {len(report['joints'])} limb joints (the ground truth's skeleton is not COCO-17's)"
+    lines = [f"COCO keypoint AP over {report['images']} images, {report['people']} people, "
+             f"scored on {joints}"]
+    lines += [f"{name:<10}{value:6.1f}" if value == value else f"{name:<10}   n/a (no such person)"
+              for name, value in report["figures"].items()]
+    return "\n".join(lines)

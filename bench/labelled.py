@@ -1,0 +1,252 @@
+"""Accuracy against human labels: COCO OKS AP of each configuration on ../shared/data/labelled.
+
+The sets are mmpose's small test sets, labelled by people (see shared/data/MANIFEST.md): COCO,
+OCHuman, CrowdPose, PoseTrack18, AI Challenger, MHP, ExLPose and JHMDB, as COCO-style JSON with
+their own keypoint lists. They are read in place and never trained on. Each image is a first
+frame (fresh recurrent state); every decoded person is a result (as `staf-track --format coco`
+writes them), scored by staf_deploy.evaluation.coco: keypoints mapped to COCO-17 by name, only
+the limbs where a set's skeleton is not COCO-17. Figures per set and pooled (all sets as one
+evaluation). Peers (bench/peers/: YOLO11n-pose, MoveNet MultiPose) run on the same images in the
+same run. The findings part says where the default's AP goes: keypoints not found and placed,
+people missed by size, false positives and fragments, and how well the person score ranks them.
+
+    python -m bench labelled [--models M.onnx ...] [--no-peers] [--json F]
+"""
+
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .common import DATA, MODELS, add_models, table
+
+TITLE = "Accuracy on human labels"
+LABELLED = DATA / "labelled"
+SETS = {
+    "coco": "coco/test_coco.json",
+    "ochuman": "ochuman/test_ochuman.json",
+    "crowdpose": "crowdpose/test_crowdpose.json",
+    "posetrack18": "posetrack18/annotations/test_posetrack18_val.json",
+    "aic": "aic/test_aic.json",
+    "mhp": "mhp/test_mhp.json",
+    "exlpose": "exlpose/test_exlpose.json",
+    "jhmdb": "jhmdb/test_jhmdb_sub1.json",
+}
+COLUMNS = ("AP", "AP50", "AP75", "AR")
+
+
+def unavailable():
+    if not LABELLED.is_dir():
+        return f"no human-labelled sets at {LABELLED}"
+    try:
+        import pycocotools  # noqa: F401
+    except ImportError:
+        return "pycocotools is not installed (pip install \".[eval]\")"
+    return None
+
+
+def add_arguments(parser):
+    add_models(parser, MODELS)
+    parser.add_argument("--no-peers", action="store_true", help="leave out the peer models")
+
+
+@dataclass
+class Labelled:
+    """Every set's images (ids made unique over the sets) and COCO-17 ground truth."""
+    images: list  # dicts: id, file_name, width, height, ignore_regions, path, set
+    annotations: list
+
+    def subset(self, name):
+        images = [image for image in self.images if image["set"] == name]
+        ids = {image["id"] for image in images}
+        return images, [a for a in self.annotations if a["image_id"] in ids]
+
+
+def load_labelled():
+    from staf_deploy.evaluation import coco
+
+    images, annotations = [], []
+    for number, (name, relative) in enumerate(SETS.items()):
+        set_images, set_annotations, _ = coco.read_ground_truth(LABELLED / relative)
+        unique = {image["id"]: 1000 * (number + 1) + i for i, image in enumerate(set_images)}
+        images += [image | {"id": unique[image["id"]], "set": name,
+                            "path": LABELLED / name / image["file_name"]} for image in set_images]
+        annotations += [a | {"image_id": unique[a["image_id"]]} for a in set_annotations]
+    for number, annotation in enumerate(annotations):
+        annotation["id"] = number + 1
+    return Labelled(images, annotations)
+
+
+class StafDetector:
+    """Every decoded person of one STAF configuration on an image seen as a first frame."""
+
+    def __init__(self, name, options):
+        from staf_deploy.pipeline import Tracker
+
+        self.name = name
+        self.tracker = Tracker(options)
+        self.keypoint_names = self.tracker.card.skeleton.keypoints
+
+    def detect(self, image):
+        from staf_deploy.coco import to_coco17
+
+        self.tracker.reset()
+        detections = self.tracker.track_frame(image).detections
+        return to_coco17(detections.keypoints, self.keypoint_names), detections.scores
+
+
+def staf_configurations(models):
+    from staf_deploy.pipeline import TrackOptions
+    from staf_deploy.poses import DecoderOptions
+
+    plain = TrackOptions(provider="cpu", detect_shots=False, reidentify_by_appearance=False)
+    default = models[0]
+    configurations = [(f"{Path(m).stem} (default decoder)", replace(plain, model=m))
+                      for m in models]
+    configurations.insert(1, (f"{Path(default).stem}, OpenPose's person score and thresholds",
+                              replace(plain, model=default, decoder=DecoderOptions.openpose())))
+    configurations.insert(2, (f"{Path(default).stem} --multi-scale",
+                              replace(plain, model=default, multi_scale=True)))
+    return configurations
+
+
+def results_of(detector, images):
+    """COCO results of a detector on the images, and its mean seconds per image."""
+    results, seconds = [], 0.0
+    for image in images:
+        frame = cv2.imread(str(image["path"]))
+        start = time.perf_counter()
+        keypoints, scores = detector.detect(frame)
+        seconds += time.perf_counter() - start
+        results += [{"image_id": image["id"], "keypoints": np.asarray(k).ravel().tolist(),
+                     "score": float(s)} for k, s in zip(keypoints, scores)]
+    return results, seconds / len(images)
+
+
+def scores_by_set(labelled, results):
+    from staf_deploy.evaluation import coco
+
+    rows = {"pooled": coco.evaluate(labelled.images, labelled.annotations, results)}
+    for name in SETS:
+        images, annotations = labelled.subset(name)
+        ids = {image["id"] for image in images}
+        rows[name] = coco.evaluate(images, annotations, [r for r in results if r["image_id"] in ids])
+    return rows
+
+
+def run(args):
+    from bench.peers import load_peers
+
+    labelled = load_labelled()
+    people = sum(a["num_keypoints"] > 0 for a in labelled.annotations)
+    print(f"{len(labelled.images)} images, {people} labelled people, {len(SETS)} sets")
+    detectors = [StafDetector(name, options) for name, options in staf_configurations(args.models)]
+    if not args.no_peers:
+        detectors += load_peers()
+    rows = []
+    for detector in detectors:
+        results, seconds = results_of(detector, labelled.images)
+        figures = scores_by_set(labelled, results)
+        rows.append({"name": detector.name, "seconds_per_image": seconds, "figures": figures})
+        pooled = figures["pooled"]
+        print(f"{detector.name:<58}" + "".join(f"{c} {pooled[c]:5.1f}  " for c in COLUMNS)
+              + f"{1000 * seconds:6.0f} ms/image", flush=True)
+        if len(rows) == 1:
+            findings = where_ap_goes(labelled, results)
+    return {"images": len(labelled.images), "people": people, "sets": list(SETS), "rows": rows,
+            "findings": findings}
+
+
+def where_ap_goes(labelled, results):
+    """For the first configuration: each labelled person's best-matching result by OKS."""
+    from staf_deploy.coco import KEYPOINTS
+    from staf_deploy.evaluation import coco
+
+    by_image = {}
+    for result in results:
+        by_image.setdefault(result["image_id"], []).append(result)
+    k = 2 * coco.OKS_SIGMAS
+    absent, errors, found_sizes, missed_sizes, matched = (np.zeros(17), [[] for _ in range(17)],
+                                                          [], [], set())
+    visible = np.zeros(17)
+    for annotation in labelled.annotations:
+        if annotation["num_keypoints"] == 0:
+            continue
+        truth = np.array(annotation["keypoints"]).reshape(17, 3)
+        seen = truth[:, 2] > 0
+        best, best_oks = None, 0.0
+        for number, result in enumerate(by_image.get(annotation["image_id"], [])):
+            guess = np.array(result["keypoints"]).reshape(17, 3)
+            distance2 = ((guess[:, :2] - truth[:, :2]) ** 2).sum(axis=1)
+            oks = np.exp(-distance2 / (2 * annotation["area"] * k * k))[seen].mean()
+            if oks > best_oks:
+                best, best_oks = (annotation["image_id"], number, guess), oks
+        size = float(np.sqrt(annotation["area"]))
+        (found_sizes if best_oks >= 0.5 else missed_sizes).append(size)
+        if best is None or best_oks < 0.5:
+            continue
+        matched.add(best[:2])
+        guess = best[2]
+        for joint in np.flatnonzero(seen):
+            visible[joint] += 1
+            if guess[joint, 2] <= 0:
+                absent[joint] += 1
+            else:
+                errors[joint].append(float(np.hypot(*(guess[joint, :2] - truth[joint, :2]))
+                                           / size))
+    unmatched = [r for image, rs in by_image.items() for n, r in enumerate(rs)
+                 if (image, n) not in matched]
+    fragment_sizes = [int((np.array(r["keypoints"]).reshape(17, 3)[:, 2] > 0).sum())
+                      for r in unmatched]
+    matched_scores = [by_image[i][n]["score"] for i, n in matched]
+    unmatched_scores = [r["score"] for r in unmatched]
+    ranked_above = np.mean([[u > m for u in unmatched_scores] for m in matched_scores]) \
+        if matched_scores and unmatched_scores else 0.0
+    bins = [0, 64, 128, 256, 10**6]
+    by_size = [{"sizes": f"{lo}-{hi if hi < 10**6 else ''} px",
+                "found": sum(lo <= s < hi for s in found_sizes),
+                "missed": sum(lo <= s < hi for s in missed_sizes)}
+               for lo, hi in zip(bins, bins[1:])]
+    return {
+        "joints": [{"joint": name, "labelled": int(visible[j]),
+                    "not_found": float(absent[j] / visible[j]) if visible[j] else None,
+                    "median_error": float(np.median(errors[j])) if errors[j] else None}
+                   for j, name in enumerate(KEYPOINTS)],
+        "people_by_size": by_size,
+        "false_positives": len(unmatched),
+        "false_positives_under_6_keypoints": sum(n < 6 for n in fragment_sizes),
+        "unmatched_ranked_above_matched": float(ranked_above)}
+
+
+def section(figures, out):
+    lines = [f"{figures['images']} images with {figures['people']} people labelled by hand, "
+             f"from {len(figures['sets'])} sets ({', '.join(figures['sets'])}); ground truth: "
+             "human labels. COCO OKS AP (pycocotools), keypoints mapped to COCO-17 by name, "
+             "limbs only where a set's skeleton is not COCO-17. Pooled: all sets as one "
+             "evaluation. Each image is a first frame; every decoded person is a result.", ""]
+    lines += [table(["configuration", *COLUMNS, "ms/image"],
+                   [[row["name"], *(f"{row['figures']['pooled'][c]:.1f}" for c in COLUMNS),
+                     f"{1000 * row['seconds_per_image']:.0f}"] for row in figures["rows"]])]
+    lines += ["", "AP per set:", ""]
+    lines += [table(["configuration", *figures["sets"]],
+                   [[row["name"], *(f"{row['figures'][s]['AP']:.1f}" for s in figures["sets"])]
+                    for row in figures["rows"]])]
+    findings = figures["findings"]
+    lines += ["", f"Where the AP goes ({figures['rows'][0]['name']}): for each labelled person, "
+              "the result with the best OKS; a person is found at OKS 0.5 or more. Error: "
+              "distance to the label over the square root of the person's area.", ""]
+    lines += [table(["joint", "labelled", "not found", "median error"],
+                   [[j["joint"], j["labelled"],
+                     "" if j["not_found"] is None else f"{100 * j['not_found']:.0f} %",
+                     "" if j["median_error"] is None else f"{j['median_error']:.3f}"]
+                    for j in findings["joints"]])]
+    lines += [""]
+    lines += [table(["person size (sqrt area)", "found", "missed"],
+                   [[b["sizes"], b["found"], b["missed"]] for b in findings["people_by_size"]])]
+    lines += ["", f"Results matching no labelled person: {findings['false_positives']} "
+              f"({findings['false_positives_under_6_keypoints']} of them with under 6 keypoints); "
+              f"an unmatched result outscores a matched one in "
+              f"{100 * findings['unmatched_ranked_above_matched']:.0f} % of pairs."]
+    return lines

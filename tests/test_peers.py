@@ -32,7 +32,8 @@ def test_letterbox_maps_a_marked_pixel_back():
     padded, (scale_x, scale_y), (left, top) = letterbox(image, 640)
     assert padded.shape == (640, 640, 3) and padded[0, 0, 0] == 114
     rows, columns = np.nonzero(padded[..., 0] > 200)
-    assert ((columns.mean() - left) / scale_x, (rows.mean() - top) / scale_y) == pytest.approx((304.5, 604.5), abs=1)
+    source = ((columns.mean() - left) / scale_x, (rows.mean() - top) / scale_y)
+    assert source == pytest.approx((304.5, 604.5), abs=1)
 
 
 def test_missing_yolo_export_says_how_to_make_it(tmp_path, monkeypatch):

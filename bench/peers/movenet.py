@@ -4,7 +4,8 @@ The graph takes a 1xHxWx3 int32 RGB image in 0..255, H and W multiples of 32, an
 six people, each 17 keypoints as (y, x, score) normalised to the input, then a box (ymin, xmin,
 ymax, xmax) and the person score. As the model's card describes (it recommends 256 for the
 larger side; the issue's figures used 480), the image is scaled so that its larger side is
-`size`, keeping its aspect, and padded (right and bottom, black) up to multiples of 32. All six slots are returned with their scores: the model finds at most six.
+`size`, keeping its aspect, and padded (right and bottom, black) up to multiples of 32. All
+six slots are returned with their scores: the model finds at most six.
 """
 from __future__ import annotations
 

@@ -7,6 +7,7 @@ import pytest
 from staf_deploy import posetrack
 from staf_deploy.atomic import OutputError, check_writable
 from staf_deploy.formats import FORMATS, JsonWriter, PoseTrack18Writer, make_writer
+from staf_deploy.poses import Poses
 from staf_deploy.results import FrameResult, Person
 from staf_deploy.skeletons import SKELETONS
 
@@ -25,10 +26,18 @@ def person(track_id, score, found):
     return Person(id=track_id, score=score, keypoints=keypoints)
 
 
+def frame(index, time, people):
+    """A FrameResult whose detections are its people, as the tracker's are when all are tracked."""
+    keypoints = np.array([one.keypoints for one in people], np.float32).reshape(
+        len(people), len(SKELETON["keypoints"]), 3)
+    scores = np.array([one.score for one in people], np.float32)
+    return FrameResult(index=index, time=time, people=people, detections=Poses(keypoints, scores))
+
+
 FRAMES = [
-    FrameResult(index=0, time=0.0, people=[person(1, 0.91234, [0, 1, 2, 19, 20]), person(7, 0.5, [3])]),
-    FrameResult(index=1, time=0.04, people=[]),
-    FrameResult(index=2, time=0.08, people=[person(7, 0.25, [4, 5])]),
+    frame(0, 0.0, [person(1, 0.91234, [0, 1, 2, 19, 20]), person(7, 0.5, [3])]),
+    frame(1, 0.04, []),
+    frame(2, 0.08, [person(7, 0.25, [4, 5])]),
 ]
 
 

@@ -53,12 +53,19 @@ class TrackWriter(CommitsOnExit):
 
 
 class _TextFileWriter(TrackWriter):
+    """A JSON file written as it goes: an opening, then the elements of one array, a line each."""
+
     def __init__(self, path):
         self._file = None
+        self._separator = "\n"
         super().__init__(AtomicOutput(path))
 
     def _start(self):
         self._file = open(self._output.temp_path, "w", encoding="utf-8")
+
+    def _write_element(self, value):
+        self._file.write(self._separator + _dumps(value))
+        self._separator = ",\n"
 
     def _release(self):
         # Closing flushes, which fails again on a full disk; the file is closed all the same.
@@ -76,7 +83,6 @@ class JsonWriter(_TextFileWriter):
     def __init__(self, path, video_info, model_info, skeleton):
         self._keypoint_count = len(skeleton["keypoints"])
         self._header = _tracks_header(video_info, model_info, skeleton)
-        self._separator = "\n"
         super().__init__(path)
 
     def _start(self):
@@ -85,9 +91,7 @@ class JsonWriter(_TextFileWriter):
         self._file.write(_dumps(self._header)[:-1] + ', "frames": [')
 
     def _write(self, frame_result):
-        frame = _frame_json(frame_result, self._keypoint_count)
-        self._file.write(self._separator + _dumps(frame))
-        self._separator = ",\n"
+        self._write_element(_frame_json(frame_result, self._keypoint_count))
 
     def _finish(self):
         self._file.write("\n]}\n")
@@ -164,7 +168,6 @@ class PoseTrack18Writer(_TextFileWriter):
         self._images = []
         self._annotation_count = 0
         self._left_out = 0
-        self._separator = "\n"
         super().__init__(path)
 
     def _start(self):
@@ -188,8 +191,7 @@ class PoseTrack18Writer(_TextFileWriter):
             annotation["image_id"] = frame_id
             annotation["id"] = self._annotation_count
             self._annotation_count += 1
-            self._file.write(self._separator + _dumps(annotation))
-            self._separator = ",\n"
+            self._write_element(annotation)
 
     def _annotation(self, person):
         keypoints = _checked_keypoints(person, self._keypoint_count)
@@ -321,7 +323,6 @@ class CocoWriter(_TextFileWriter):
     def __init__(self, path, video_info, model_info, skeleton):
         self._names = skeleton["keypoints"]
         self._frame_names = video_info.get("frame_names")
-        self._separator = "\n"
         super().__init__(path)
 
     def _start(self):
@@ -339,9 +340,8 @@ class CocoWriter(_TextFileWriter):
         for keypoints, score in zip(coco.to_coco17(detections.keypoints, self._names),
                                     detections.scores):
             keypoints = [round(float(v), 2) for v in keypoints.ravel()]
-            self._file.write(self._separator + _dumps(
-                image | {"category_id": 1, "keypoints": keypoints, "score": round(float(score), 4)}))
-            self._separator = ",\n"
+            self._write_element(
+                image | {"category_id": 1, "keypoints": keypoints, "score": round(float(score), 4)})
 
     def _finish(self):
         self._file.write("\n]\n")

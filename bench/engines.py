@@ -36,9 +36,9 @@ TIME = "/usr/bin/time"  # GNU time (Debian package "time")
 
 def add_arguments(parser):
     add_models(parser, MODELS)
-    parser.add_argument("--steps", type=int, default=40, help="timed steps per engine and size")
+    add_max_frames(parser, None, "timed steps per engine and size (default: 40) and frames of "
+                                 "vtest.avi tracked end to end (default: all)")
     parser.add_argument("--warmup", type=int, default=5, help="untimed steps first")
-    add_max_frames(parser, None, "frames of vtest.avi tracked end to end")
     add_record(parser, "engines")
 
 
@@ -91,7 +91,7 @@ def run(args):
           + f"{'x cpu':>7}{'e2e fps':>9}{'RSS MB':>8}  accuracy check (cam02 / vtest AP, MOTA)")
     rows = []
     for model in args.models:
-        times = engine_step_times(model, args.steps, args.warmup)
+        times = engine_step_times(model, args.max_frames or 40, args.warmup)
         card = read_card(model)
         reference = times[("cpu", "fp32")][sizes[0]]
         for engine, by_size in times.items():

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import MODELS, add_models, add_record, machine, network_frames, record, \
-    step_times, table
+from .common import MODELS, add_max_frames, add_models, add_record, machine, network_frames, \
+    record, step_times, table
 
 TITLE = "Network step latency"
 
@@ -23,7 +23,7 @@ def add_arguments(parser):
     add_models(parser, MODELS)
     parser.add_argument("--height", type=int, default=368)
     parser.add_argument("--width", type=int, default=656)
-    parser.add_argument("--steps", type=int, default=40, help="timed steps per model")
+    add_max_frames(parser, 40, "timed steps per model")
     parser.add_argument("--warmup", type=int, default=5, help="untimed steps first")
     parser.add_argument("--threads", type=int, default=0, help="0: onnxruntime's default")
     add_record(parser, "step_latency_cpu")
@@ -65,8 +65,8 @@ def conv_flops(model_path, height, width):
 def run(args):
     from staf_deploy.step import NetworkStep
 
-    frames = network_frames(args.height, args.width, args.warmup + args.steps)
-    print(f"step latency at {args.height} x {args.width} on the CPU provider, {args.steps} "
+    frames = network_frames(args.height, args.width, args.warmup + args.max_frames)
+    print(f"step latency at {args.height} x {args.width} on the CPU provider, {args.max_frames} "
           f"steps after {args.warmup} warm-up")
     print(f"{'model':<26}{'params (M)':>11}{'GFLOPs':>9}{'median ms':>11}{'p90 ms':>9}")
     rows = []
@@ -85,7 +85,7 @@ def run(args):
               f"{row['median_ms']:>11.1f}{row['p90_ms']:>9.1f}", flush=True)
         if args.record:
             record(Path(path), "step_latency_cpu", {**row, "timed_on": machine()})
-    return {"steps": args.steps, "warmup": args.warmup, "rows": rows}
+    return {"steps": args.max_frames, "warmup": args.warmup, "rows": rows}
 
 
 def section(figures, out):

@@ -110,8 +110,8 @@ def run(args):
                         str(out)], check=True, cwd=REPO)
         figures = json.loads(out.read_text())
     every = args.every
-    done, rss = np.array([s for s in figures["samples"] if s[0] >= 2 * every], dtype=float).T
-    slope = float(np.polyfit(done / 100, rss, 1)[0]) if len(done) > 1 else None
+    later = np.array([s for s in figures["samples"] if s[0] >= 2 * every], dtype=float)
+    slope = float(np.polyfit(later[:, 0] / 100, later[:, 1], 1)[0]) if len(later) > 1 else None
     figures.update({"model": args.model.name, "video": args.video.name,
                     "frames": args.max_frames, "every": every, "slope_mb_per_100_frames": slope})
     print(f"memory of a {args.max_frames}-frame run of {args.model.name} on {args.video.name} "

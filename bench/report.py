@@ -4,10 +4,11 @@
     python -m bench all --sections latency e2e   # rerun these, keep the others' figures
     python -m bench all --max-frames 10 --models models/staf-I-B-coco18.onnx --out /tmp/b
                                               # a smoke run of every section
+    python -m bench all --record              # also store the figures in the model cards
 
-Each section runs with the defaults of `python -m bench NAME` (with --max-frames and --models
-passed to the sections that take them); its figures, the date, the machine and the command go
-into benchmarks.json, its plots next to BENCHMARKS.md. Each section of the report is headed
+Each section runs with the defaults of `python -m bench NAME` (with --max-frames, --models and
+--record passed to the sections that take them); its figures, the date, the machine and the
+command go into benchmarks.json, its plots next to BENCHMARKS.md. Each section of the report is headed
 with when, on what CPU and by which command it ran. A section that cannot run here (live
 without ffmpeg) keeps its previous figures, if any, under its own date.
 """
@@ -19,8 +20,10 @@ import shlex
 import time
 from pathlib import Path
 
-from .sections import SECTIONS, section_module, section_parser
+from staf_deploy.atomic import write_atomically
+
 from .common import REPO, machine, machine_line
+from .sections import SECTIONS, section_module, section_parser
 
 FORMAT = "bench/2"
 
@@ -38,6 +41,9 @@ def main(argv):
                         help="passed to every section that takes it (a smoke run)")
     parser.add_argument("--models", nargs="+", type=Path,
                         help="passed to every section that takes it")
+    parser.add_argument("--record", action="store_true",
+                        help="passed to every section that takes it: store the figures in each "
+                             "model's card (models/*.onnx), where `--precision auto` reads them")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     previous = earlier_report(args.out / "benchmarks.json")
@@ -54,8 +60,9 @@ def main(argv):
             entry = previous[name]
         if entry is not None:
             report["sections"][name] = entry
-    (args.out / "benchmarks.json").write_text(json.dumps(report, indent=2) + "\n")
-    (args.out / "BENCHMARKS.md").write_text(markdown(report, args.out))
+        # Saved as each section ends: after a failure, --sections reruns only what is left.
+        write_atomically(args.out / "benchmarks.json", json.dumps(report, indent=2) + "\n")
+    write_atomically(args.out / "BENCHMARKS.md", markdown(report, args.out))
     print(f"\nwrote {args.out / 'BENCHMARKS.md'}, its plots and benchmarks.json")
 
 
@@ -85,6 +92,8 @@ def run_section(name, args, host):
         argv += ["--max-frames", str(args.max_frames)]
     if args.models and "--models" in parser._option_string_actions:
         argv += ["--models", *map(str, args.models)]
+    if args.record and "--record" in parser._option_string_actions:
+        argv += ["--record"]
     command = shlex.join(["python", "-m", "bench", name, *argv])
     print(f"\n== {command}", flush=True)
     load_before, start = os.getloadavg()[0], time.perf_counter()

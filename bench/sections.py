@@ -5,11 +5,12 @@ import argparse
 import importlib
 from pathlib import Path
 
+# In the order `all` runs them: precision before engines, whose table shows the accuracy check
+# recorded in the cards.
 SECTIONS = {"latency": "bench.latency", "e2e": "bench.e2e", "decoder": "bench.decoder",
             "framerate": "bench.framerate", "memory": "bench.memory", "live": "bench.live",
-            "engines": "bench.engines", "precision": "bench.precision",
-            "labelled": "bench.labelled",
-            "peers": "bench.peers"}
+            "precision": "bench.precision", "engines": "bench.engines",
+            "labelled": "bench.labelled", "peers": "bench.peers"}
 INTERFACE = ("TITLE", "add_arguments", "run", "section")
 
 

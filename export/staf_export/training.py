@@ -40,8 +40,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from staf_deploy.field_rendering import render_tafs
+from staf_deploy.card import Skeleton
 from staf_deploy.poses import Decoder, DecoderOptions
+from .field_rendering import render_tafs
 from .network import FEATURE_CHANNELS, STRIDE
 
 
@@ -108,7 +109,7 @@ class Labeller:
     options: DecoderOptions = field(default_factory=DecoderOptions)
 
     def __post_init__(self):
-        self.decoder = Decoder(self.model_one.skeleton, STRIDE, self.options)
+        self.decoder = Decoder(Skeleton.from_dict(self.model_one.skeleton), STRIDE, self.options)
 
     @torch.no_grad()
     def __call__(self, frame_bgr):

@@ -17,8 +17,6 @@ person's head box from its keypoints. Note the bias: its ids come from STAF's ow
 
 from pathlib import Path
 
-import numpy as np
-
 from .baselines import KeypointDistanceTracker, LucasKanadeTracker
 from .common import GT_MODEL, MODELS, add_max_frames, add_models, add_record, clip, \
     ground_truth_row, kept_frames, pseudo_ground_truth, record, score, table
@@ -48,9 +46,7 @@ def track_three_ways(model, chosen, step, height):
     results = {name: [] for name in TRACKERS}
     for frame, result in tracker.track_with_frames(kept_frames(chosen, step)):
         results[TRACKERS[0]].append(result)
-        poses = result.detections.keypoints.copy()
-        np.clip(poses[..., 0], 0, frame.shape[1] - 1, out=poses[..., 0])
-        np.clip(poses[..., 1], 0, frame.shape[0] - 1, out=poses[..., 1])
+        poses = result.detections.keypoints  # every decoded pose, in the frame's pixels
         for name, baseline in baselines.items():
             ids = baseline.step(poses, frame)
             people = [Person(id=int(i), score=float(s), keypoints=k)

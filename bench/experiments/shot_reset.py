@@ -22,16 +22,21 @@ from staf_deploy.tracks import TrackerOptions
 from tests import synthetic_footage as synthetic
 
 
-def run(model, frames, cut, keep):
-    tracker = Tracker(TrackOptions(model=model, provider="cpu", detect_shots=False,
-                                   tracker=TrackerOptions(keep_tracks_at_shot_change=keep)))
-    tracker.reset()
-    before, after = set(), set()
+def cut_at(tracker, frames, cut):
+    """The frames as (index, time, frame) at 25 fps, the tracker told of a shot change just
+    before frame `cut` is taken."""
     for index, frame in enumerate(frames):
         if index == cut:
             tracker.shot_change()
-        result = tracker.track_frame(frame, index, index / 25.0)
-        (before if index < cut else after).update(p.id for p in result.people)
+        yield index, index / 25.0, frame
+
+
+def run(model, frames, cut, keep):
+    tracker = Tracker(TrackOptions(model=model, provider="cpu", detect_shots=False,
+                                   tracker=TrackerOptions(keep_tracks_at_shot_change=keep)))
+    before, after = set(), set()
+    for result in tracker.track(cut_at(tracker, frames, cut)):
+        (before if result.index < cut else after).update(p.id for p in result.people)
     return {"ids_before": len(before), "ids_after": len(after),
             "new_ids_after": len(after - before), "ids_on_both_sides": len(after & before)}
 

@@ -10,9 +10,13 @@ evaluation). Peers (bench/peers/: YOLO11n-pose, MoveNet MultiPose) run on the sa
 same run. The findings part says where the default's AP goes: keypoints not found and placed,
 people missed by size, false positives and fragments, and how well the person score ranks them.
 
-    python -m bench labelled [--models M.onnx ...] [--no-peers] [--json F]
+    python -m bench labelled [--models M.onnx ...] [--no-peers] [--record] [--json F]
+
+--record stores each model's own figures (default decoder, one pass) in its card, under
+measured.labelled.
 """
 
+import datetime
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -20,7 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .common import DATA, MODELS, add_models, table
+from .common import DATA, MODELS, add_models, add_record, machine, machine_line, record, table
 
 TITLE = "Accuracy on human labels"
 LABELLED = DATA / "labelled"
@@ -50,6 +54,7 @@ def unavailable():
 def add_arguments(parser):
     add_models(parser, MODELS)
     parser.add_argument("--no-peers", action="store_true", help="leave out the peer models")
+    add_record(parser, "labelled")
 
 
 @dataclass
@@ -82,10 +87,11 @@ def load_labelled():
 class StafDetector:
     """Every decoded person of one STAF configuration on an image seen as a first frame."""
 
-    def __init__(self, name, options):
+    def __init__(self, name, options, recorded_in=None):
         from staf_deploy.pipeline import Tracker
 
         self.name = name
+        self.recorded_in = recorded_in  # the model whose card takes these figures, if any
         self.tracker = Tracker(options)
         self.keypoint_names = self.tracker.card.skeleton.keypoints
 
@@ -103,12 +109,18 @@ def staf_configurations(models):
 
     plain = TrackOptions(provider="cpu", detect_shots=False, reidentify_by_appearance=False)
     default = models[0]
-    configurations = [(f"{Path(m).stem} (default decoder)", replace(plain, model=m))
+    configurations = [(f"{Path(m).stem} (default decoder)", replace(plain, model=m), m)
                       for m in models]
     configurations.insert(1, (f"{Path(default).stem}, OpenPose's person score and thresholds",
-                              replace(plain, model=default, decoder=DecoderOptions.openpose())))
-    configurations.insert(2, (f"{Path(default).stem} --multi-scale",
-                              replace(plain, model=default, multi_scale=True)))
+                              replace(plain, model=default, decoder=DecoderOptions.openpose()),
+                              None))
+    configurations.insert(2, (f"{Path(default).stem} --flip",
+                              replace(plain, model=default, flip=True), None))
+    configurations.insert(3, (f"{Path(default).stem} --multi-scale",
+                              replace(plain, model=default, multi_scale=True), None))
+    configurations.insert(4, (f"{Path(default).stem} --multi-scale --flip",
+                              replace(plain, model=default, multi_scale=True, flip=True),
+                              None))
     return configurations
 
 
@@ -142,7 +154,7 @@ def run(args):
     labelled = load_labelled()
     people = sum(a["num_keypoints"] > 0 for a in labelled.annotations)
     print(f"{len(labelled.images)} images, {people} labelled people, {len(SETS)} sets")
-    detectors = [StafDetector(name, options) for name, options in staf_configurations(args.models)]
+    detectors = [StafDetector(*configuration) for configuration in staf_configurations(args.models)]
     if not args.no_peers:
         detectors += load_peers()
     rows = []
@@ -155,6 +167,17 @@ def run(args):
               + f"{1000 * seconds:6.0f} ms/image", flush=True)
         if len(rows) == 1:
             findings = where_ap_goes(labelled, results)
+        if args.record and getattr(detector, "recorded_in", None):
+            record(Path(detector.recorded_in), "labelled", {
+                "ground_truth": f"human labels: shared/data/labelled, {len(SETS)} sets, "
+                                f"{len(labelled.images)} images, {people} people",
+                "metric": "COCO OKS (pycocotools), COCO-17 by name, limbs only where a set's "
+                          "skeleton is not COCO-17",
+                "pooled": {c: round(figures["pooled"][c], 1) for c in COLUMNS},
+                "ap_per_set": {name: round(figures[name]["AP"], 1) for name in SETS},
+                "command": "python -m bench labelled --record",
+                "date": datetime.date.today().isoformat(),
+                "machine": machine_line(machine())})
     return {"images": len(labelled.images), "people": people, "sets": list(SETS), "rows": rows,
             "findings": findings}
 

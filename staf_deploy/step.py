@@ -125,7 +125,7 @@ class NetworkStep:
     """
 
     def __init__(self, model_path, provider="auto", precision="auto", height=None,
-                 multi_scale=False, threads=0):
+                 multi_scale=False, threads=0, flip=False):
         card = read_model_card(model_path)
         self.engine = choose_engine(card.raw if isinstance(card, ModelCard) else {}, provider,
                                     precision)
@@ -134,16 +134,21 @@ class NetworkStep:
         self.device = "cuda" if self.engine.provider == "cuda" else "cpu"
         self.stride = self.card.stride
         base = height or self.card.default_height
-        self.heights = [2 * base, base, base // 2] if multi_scale else [base]
-        self.states = [None] * len(self.heights)
+        heights = [2 * base, base, base // 2] if multi_scale else [base]
+        # Each run is (height, mirrored); with flip, every height also runs on the mirror image.
+        self.runs = [(h, mirrored) for h in heights for mirrored in ((False, True) if flip else
+                                                                      (False,))]
+        self.mirror = Mirror(self.card) if flip else None
+        self.states = [None] * len(self.runs)
         self.sizes_run = set()
 
     def reset(self):
         """Forget the recurrent state: the next frame is a first frame (video start, new shot)."""
-        self.states = [None] * len(self.heights)
+        self.states = [None] * len(self.runs)
 
     def __call__(self, frame_bgr):
-        runs = [self._run_scale(i, frame_bgr, height) for i, height in enumerate(self.heights)]
+        runs = [self._run_scale(i, frame_bgr, height, mirrored)
+                for i, (height, mirrored) in enumerate(self.runs)]
         (fields, scale, valid), rest = runs[0], runs[1:]
         if rest:
             fields = [f[:, :valid[0], :valid[1]] for f in fields]
@@ -154,10 +159,13 @@ class NetworkStep:
             fields = [f / len(runs) for f in fields]
         return Fields(*fields, grid_to_source=self.stride / scale)
 
-    def _run_scale(self, index, frame_bgr, height):
+    def _run_scale(self, index, frame_bgr, height, mirrored):
         import onnxruntime as ort
 
         image, scale, (h, w) = network_image(frame_bgr, height, self.stride)
+        if mirrored:
+            # The whole padded input is mirrored, so that grid column j mirrors to W - 1 - j.
+            image = np.ascontiguousarray(image[:, :, ::-1])
         ph, pw = image.shape[1:3]
         grid = (ph // self.stride, pw // self.stride)
         state = self.states[index]
@@ -184,6 +192,8 @@ class NetworkStep:
                 raise ModelError(f"{self.model_path}: {error}") from None
         self.states[index] = outputs[len(FIELD_NAMES):]
         fields = [outputs[i].numpy()[0] for i in range(len(FIELD_NAMES))]
+        if mirrored:
+            fields = self.mirror(*fields)
         valid = (-(-h // self.stride), -(-w // self.stride))
         return fields, scale, valid
 
@@ -208,6 +218,49 @@ class NetworkStep:
                                  ) from None
             raise ModelError(f"{where} failed: {str(error).splitlines()[0][:200]}") from None
         return binding.get_outputs()
+
+
+class Mirror:
+    """Fields of the mirror image -> fields of the image: columns reversed, left and right
+    keypoints swapped, each limb's and TAF link's vector taken from its mirror partner with x
+    negated (and reversed where the partner is stored the other way round)."""
+
+    def __init__(self, card):
+        keypoints = card.skeleton.keypoints
+        index = {name: i for i, name in enumerate(keypoints)}
+        mirrored = [index.get(_mirror_name(name), i) for i, name in enumerate(keypoints)]
+        heatmap_channels = card.outputs["heatmaps"][1]
+        self.heatmaps = np.array(mirrored + list(range(len(keypoints), heatmap_channels)))
+        self.pafs, self.paf_signs = _mirrored_vector_channels(
+            card.skeleton.limbs, card.skeleton.paf_channels, mirrored, card.outputs["pafs"][1])
+        links = np.asarray(card.taf_links).reshape(-1, 2)
+        taf_channels = np.stack([2 * np.arange(len(links)), 2 * np.arange(len(links)) + 1], 1)
+        self.tafs, self.taf_signs = _mirrored_vector_channels(
+            links, taf_channels, mirrored, card.outputs["tafs"][1])
+
+    def __call__(self, heatmaps, pafs, tafs):
+        return [heatmaps[self.heatmaps, :, ::-1],
+                pafs[self.pafs, :, ::-1] * self.paf_signs[:, None, None],
+                tafs[self.tafs, :, ::-1] * self.taf_signs[:, None, None]]
+
+
+def _mirror_name(name):
+    return re.sub("left|right", lambda m: "right" if m.group() == "left" else "left", name)
+
+
+def _mirrored_vector_channels(pairs, channels, mirrored, count):
+    """For each of `count` vector-field channels, the mirror image's channel it comes from and
+    its sign. Pair i = (a, b) has its x, y in channels[i]; its partner is the pair (a', b') of
+    the mirrored keypoints (x negated), or (b', a') (y negated)."""
+    source, sign = np.arange(count), np.ones(count, dtype=np.float32)
+    where = {(int(a), int(b)): i for i, (a, b) in enumerate(np.asarray(pairs).reshape(-1, 2))}
+    for i, (a, b) in enumerate(np.asarray(pairs).reshape(-1, 2)):
+        a, b = mirrored[a], mirrored[b]
+        partner, signs = (where[(a, b)], (-1.0, 1.0)) if (a, b) in where else \
+            (where[(b, a)], (1.0, -1.0)) if (b, a) in where else (i, (-1.0, 1.0))
+        source[channels[i]] = channels[partner]
+        sign[channels[i]] = signs
+    return source, sign
 
 
 def zero_state(card, grid):

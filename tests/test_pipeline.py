@@ -128,3 +128,38 @@ def test_a_cut_resets_the_state_and_keeps_or_drops_the_tracklets(one_walker, kee
     # not the walker's) changed with the cut, so it is a new id either way, and never two.
     assert all(len(frame_ids) == 1 for frame_ids in ids[8:])
     assert len(tracker.poses.tracks) == (2 if keep else 1)
+
+
+def test_flip_mirrors_the_fields_of_the_mirror_image_back_exactly():
+    """Mirror maps the exact fields of mirrored poses (x -> W-1-x, left and right swapped) onto
+    the exact fields of the poses themselves: heatmaps, PAFs and TAFs of topology B."""
+    from types import SimpleNamespace
+
+    from oracle_sequences import GRID_HW, SKELETON, Walker, oracle_fields, sequence_poses
+    from staf_deploy.card import Skeleton
+    from staf_deploy.skeletons import taf_links
+    from staf_deploy.step import Mirror
+
+    poses = sequence_poses([Walker(x=20, feet_y=40, height=18, vx=1.0),
+                            Walker(x=55, feet_y=38, height=14, vx=-0.5, gait=0.6)], 3)
+    previous, now = poses[1], poses[2]
+    names = SKELETON["keypoints"]
+    swap = [names.index(n.replace("left", "@").replace("right", "left").replace("@", "right"))
+            for n in names]
+
+    def mirrored(pose):
+        pose = pose[:, swap].copy()
+        pose[..., 0] = np.where(pose[..., 2] > 0, GRID_HW[1] - 1 - pose[..., 0], 0)
+        return pose
+
+    links = taf_links(SKELETON, "B")
+    fields = oracle_fields(now, previous, links)
+    fields_of_mirror = oracle_fields(mirrored(now), mirrored(previous), links)
+    card = SimpleNamespace(skeleton=Skeleton.from_dict(SKELETON), taf_links=links,
+                           outputs={"heatmaps": [1, fields[0].shape[0]],
+                                    "pafs": [1, fields[1].shape[0]],
+                                    "tafs": [1, fields[2].shape[0]]})
+    for name, expected, got in zip(("heatmaps", "pafs", "tafs"), fields,
+                                   Mirror(card)(*fields_of_mirror)):
+        assert np.abs(expected).max() > 0.5, name
+        np.testing.assert_allclose(got, expected, atol=1e-4, err_msg=name)

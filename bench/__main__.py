@@ -10,6 +10,7 @@
     python -m bench precision   accuracy of each model x engine x precision against fp32
     python -m bench labelled    COCO keypoint AP against human labels, peers in the same run
     python -m bench peers       STAF against other pose trackers (bench/peers/)
+    python -m bench stride      --stride 1-4: accuracy against speed, every frame written
     python -m bench all         every section, written up whole in docs/BENCHMARKS.md
 
 `python -m bench NAME --help` lists a section's options; every section takes --json FILE.

@@ -10,7 +10,7 @@ from pathlib import Path
 SECTIONS = {"latency": "bench.latency", "e2e": "bench.e2e", "decoder": "bench.decoder",
             "framerate": "bench.framerate", "memory": "bench.memory", "live": "bench.live",
             "precision": "bench.precision", "engines": "bench.engines",
-            "labelled": "bench.labelled", "peers": "bench.peers"}
+            "labelled": "bench.labelled", "stride": "bench.stride", "peers": "bench.peers"}
 INTERFACE = ("TITLE", "add_arguments", "run", "section")
 
 

@@ -30,6 +30,8 @@ def _track_choices(name):
 @click.option("--height", type=click.IntRange(64, 2048), default=None,
               help="Network input height in pixels (default: the model card's).")
 @click.option("--multi-scale", is_flag=True, help="As staf-track's --multi-scale.")
+@click.option("--stride", type=staf_track.StrideType(), default=1, show_default=True,
+              help=staf_track.STRIDE_HELP + " auto is chosen for each video.")
 @click.option("--workers", type=click.IntRange(1), default=None,
               help="Videos tracked at once (default: the CPUs Ray has / --cpus-per-task).")
 @click.option("--cpus-per-task", type=click.IntRange(1), default=1, show_default=True,
@@ -43,7 +45,7 @@ def _track_choices(name):
               "only does the videos not tried yet).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def main(inputs, output_dir, output_format, model, provider, precision, height, multi_scale,
-         workers, cpus_per_task, gpus_per_task, address, retry_failed, quiet):
+         stride, workers, cpus_per_task, gpus_per_task, address, retry_failed, quiet):
     """Track every video in INPUTS (files, folders, globs, or .txt lists of paths or URLs).
 
     Each video becomes OUTPUT_DIR/<name>.json (or .jsonl, or a folder for openpose), written
@@ -81,10 +83,11 @@ def main(inputs, output_dir, output_format, model, provider, precision, height, 
     todo = [video for video in videos if video not in records]
     # onnxruntime's intra-op threads: the CPUs Ray gives each task.
     options = TrackOptions(model=model, provider=provider, precision=precision, height=height,
-                           multi_scale=multi_scale, threads=cpus_per_task)
+                           multi_scale=multi_scale, threads=cpus_per_task,
+                           stride=1 if stride == "auto" else stride)
     if todo:
-        records.update(_run_on_ray(todo, outputs, output_format, options, workers, cpus_per_task,
-                                   gpus_per_task, address, quiet))
+        records.update(_run_on_ray(todo, outputs, output_format, options, stride == "auto",
+                                   workers, cpus_per_task, gpus_per_task, address, quiet))
     ordered = [records[video] for video in videos]
     try:
         totals = write_summary(output_dir / "summary.json", ordered)
@@ -104,8 +107,8 @@ def main(inputs, output_dir, output_format, model, provider, precision, height, 
     sys.exit(1 if totals["failed"] else 0)
 
 
-def _run_on_ray(videos, outputs, output_format, options, workers, cpus_per_task, gpus_per_task,
-                address, quiet):
+def _run_on_ray(videos, outputs, output_format, options, auto_stride, workers, cpus_per_task,
+                gpus_per_task, address, quiet):
     try:
         import ray
     except ImportError:
@@ -132,7 +135,8 @@ def _run_on_ray(videos, outputs, output_format, options, workers, cpus_per_task,
         while queue or pending:
             while queue and len(pending) < workers:  # a bounded number in flight
                 video = queue.pop(0)
-                pending[task.remote(video, outputs[video], output_format, options)] = video
+                pending[task.remote(video, outputs[video], output_format, options,
+                                    auto_stride)] = video
             (finished,), _ = ray.wait(list(pending), num_returns=1)
             video = pending.pop(finished)
             try:

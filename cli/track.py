@@ -45,6 +45,28 @@ class Interrupted(click.ClickException):
         self.exit_code = 128 + signum
 
 
+class StrideType(click.ParamType):
+    """--stride's value: a whole number of at least 1, or auto (staf-batch takes it too)."""
+
+    name = "N|auto"
+
+    def convert(self, value, param, ctx):
+        if value == "auto" or isinstance(value, int) and value >= 1:
+            return value
+        try:
+            stride = int(value)
+        except (TypeError, ValueError):
+            stride = 0
+        if stride < 1:
+            self.fail(f"{value!r} is neither a whole number of at least 1 nor auto", param, ctx)
+        return stride
+
+
+STRIDE_HELP = ("Run the network on every N-th frame of a file only; the frames between still "
+               "get every person seen on both sides, interpolated (marked so). auto: about 10 "
+               "processed frames a second of video, never over 4.")
+
+
 def _one_line_warnings(message, category, filename, lineno, file=None, line=None):
     click.echo(f"warning: {message}", err=True)
 
@@ -70,6 +92,9 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
               help="Network input height in pixels (default: the model card's, 368).")
 @click.option("--multi-scale", is_flag=True,
               help="Average the fields at 2x, 1x and 0.5x the height (the paper's MS; ~5x slower).")
+@click.option("--flip", is_flag=True,
+              help="Also run the mirror image and average its fields (flip test; 2x slower).")
+@click.option("--stride", type=StrideType(), default=1, show_default=True, help=STRIDE_HELP)
 @click.option("--format", "output_format", type=click.Choice(list(FORMATS)), default="json",
               show_default=True, help="json: one document; posetrack18: COCO-style PoseTrack "
               "2018; openpose: one file per frame as OpenPose's --write_json; jsonl: a header "
@@ -92,8 +117,9 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
 @click.option("--retry-for", type=click.FloatRange(0), default=10.0, show_default=True,
               help="Live sources: seconds to keep reopening a stream that stalls or drops.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def main(video, output, model, provider, precision, height, multi_scale, output_format, render,
-         start, max_frames, reacquire_seconds, no_shot_detection, quiet, duration, retry_for):
+def main(video, output, model, provider, precision, height, multi_scale, flip, stride,
+         output_format, render, start, max_frames, reacquire_seconds, no_shot_detection, quiet,
+         duration, retry_for):
     """Track the 2D pose of everyone in VIDEO and write the tracks to OUTPUT.
 
     VIDEO is a file, a camera index (0) or a stream URL (rtsp://, http://, https://, ...).
@@ -124,17 +150,22 @@ def main(video, output, model, provider, precision, height, multi_scale, output_
         raise click.UsageError("--start does not apply to a live source")
     if duration is not None and not live:
         raise click.UsageError("--duration applies to live sources only (use --max-frames)")
+    if live and stride != 1:
+        raise click.UsageError("--stride applies to files only (a live source is read at the "
+                               "tracker's own pace)")
     try:
         with _stopping_on_signals():
-            options = track_options(model, provider, precision, height, multi_scale,
-                                    reacquire_seconds, no_shot_detection)
+            options = track_options(model, provider, precision, height, multi_scale, flip,
+                                    reacquire_seconds, no_shot_detection,
+                                    stride=1 if stride == "auto" else stride)
             if live:
                 summary = run_live(video, output, options, output_format=output_format,
                                    render=render, max_frames=max_frames, duration=duration,
                                    retry_for=retry_for, quiet=quiet)
             else:
                 summary = run(video, output, options, output_format=output_format,
-                              render=render, start=start, max_frames=max_frames, quiet=quiet)
+                              render=render, start=start, max_frames=max_frames, quiet=quiet,
+                              auto_stride=stride == "auto")
     except OutputClosed:  # e.g. piped into `head`: not an error, nothing more to do
         summary = "stopped: the output was closed by its reader"
     except (ModelError, EngineError, VideoError, OutputError) as error:
@@ -178,8 +209,8 @@ def _stopping_on_signals():
             signal.signal(number, handler)
 
 
-def track_options(model, provider, precision, height, multi_scale, reacquire_seconds,
-                  no_shot_detection):
+def track_options(model, provider, precision, height, multi_scale, flip, reacquire_seconds,
+                  no_shot_detection, stride=1):
     """The TrackOptions staf-track's options ask for."""
     from staf_deploy.pipeline import TrackOptions
     from staf_deploy.tracks import TrackerOptions
@@ -187,8 +218,8 @@ def track_options(model, provider, precision, height, multi_scale, reacquire_sec
     tracker = TrackerOptions() if reacquire_seconds is None else \
         TrackerOptions(reacquire_seconds=reacquire_seconds)
     return TrackOptions(model=model, provider=provider, precision=precision, height=height,
-                        multi_scale=multi_scale, detect_shots=not no_shot_detection,
-                        tracker=tracker)
+                        multi_scale=multi_scale, flip=flip, detect_shots=not no_shot_detection,
+                        stride=stride, tracker=tracker)
 
 
 def _checking_for_stops(frames):
@@ -199,14 +230,15 @@ def _checking_for_stops(frames):
 
 
 def run(video_path, output, options, *, output_format="json", render=None, start=0,
-        max_frames=None, quiet=False):
+        max_frames=None, quiet=False, auto_stride=False):
     """Track a video file, an image or a folder of images with a
-    staf_deploy.pipeline.TrackOptions; the summary line."""
+    staf_deploy.pipeline.TrackOptions (auto_stride: its stride is the one for the video's frame
+    rate instead); the summary line."""
     from dataclasses import replace
 
     from tqdm import tqdm
 
-    from staf_deploy.pipeline import Tracker
+    from staf_deploy.pipeline import Tracker, stride_for_fps
     from staf_deploy.prefetch import prefetched
     from staf_deploy.video import VideoError, open_source
 
@@ -214,10 +246,14 @@ def run(video_path, output, options, *, output_format="json", render=None, start
     source = open_source(video_path)
     if source.stills and render is not None:
         raise click.UsageError("--render writes a video: it needs a video, not images")
+    if source.stills and options.stride > 1:
+        raise click.UsageError("--stride applies to a video, not images")
+    if auto_stride and not source.stills:
+        options = replace(options, stride=stride_for_fps(source.fps))
     tracker = Tracker(replace(options, stills=source.stills))
     remaining = max(source.frame_count - start, 0) or None
     total = min(filter(None, (remaining, max_frames)), default=None)
-    people_per_frame, tracks, frames_done = [], set(), 0
+    people_per_frame, tracks, frames_done, frames_run = [], set(), 0, 0
     started = time.perf_counter()
     with contextlib.ExitStack() as outputs:
         writer, overlay = _open_outputs(outputs, output_format, output, render, source,
@@ -232,6 +268,7 @@ def run(video_path, output, options, *, output_format="json", render=None, start
             people_per_frame.append(len(result.people))
             tracks.update(person.id for person in result.people)
             frames_done += 1
+            frames_run += result.network_ran
             bar.update(1)
             bar.set_postfix(people=len(result.people), refresh=False)
         bar.close()
@@ -246,7 +283,12 @@ def run(video_path, output, options, *, output_format="json", render=None, start
              if source.stills else
              f"{frames_done} frames, {statistics.mean(people_per_frame):.1f} people per frame, "
              f"{len(tracks)} tracks")
-    return (f"{found}, {frames_done / elapsed:.1f} fps on {tracker.network.engine}; "
+    strided = ""
+    if options.stride > 1 or auto_stride:
+        chosen = f" (auto at {source.fps:g} fps)" if auto_stride else ""
+        strided = (f"; stride {options.stride}{chosen}: the network ran on {frames_run} of "
+                   f"{frames_done} frames")
+    return (f"{found}, {frames_done / elapsed:.1f} fps on {tracker.network.engine}{strided}; "
             f"wrote {output}"
             + (f" and {render}" if render is not None else ""))
 

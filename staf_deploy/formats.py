@@ -4,6 +4,11 @@ Lines, COCO keypoint results.
 FORMATS maps each --format name to its writer; make_writer makes one. Every format but JSON
 Lines is written whole or not at all (atomic.AtomicOutput); JSON Lines is streamed as it goes,
 a whole line at a time (atomic.StreamedOutput).
+
+A frame the network did not run on (TrackOptions.stride) has interpolated people: each format
+marks them with "interpolated": true (on a person, a PoseTrack annotation, a COCO result) and
+the frame with "network_ran": false (on a frame, a PoseTrack image, an OpenPose file); neither
+key is written where it would say otherwise.
 """
 
 import contextlib
@@ -116,7 +121,7 @@ def _frame_json(frame_result, keypoint_count):
     }
     if frame_result.wall_time is not None:
         frame["wall_time"] = round(float(frame_result.wall_time), 3)
-    return frame
+    return frame | _not_run(frame_result)
 
 
 def _person_json(person, keypoint_count):
@@ -126,7 +131,18 @@ def _person_json(person, keypoint_count):
         "score": round(float(person.score), 3),
         "bbox": [round(value, 2) for value in person.bbox],
         "keypoints": [[round(x, 2), round(y, 2), round(c, 3)] for x, y, c in keypoints],
-    }
+    } | _interpolated(person)
+
+
+def _not_run(frame_result):
+    """{"network_ran": False} for a frame the network did not run on (--stride), else nothing."""
+    return {} if frame_result.network_ran else {"network_ran": False}
+
+
+def _interpolated(person):
+    """{"interpolated": True} for a person interpolated between processed frames (--stride),
+    else nothing: the key is there only where it is true."""
+    return {"interpolated": True} if person.interpolated else {}
 
 
 def _checked_keypoints(person, keypoint_count):
@@ -182,7 +198,7 @@ class PoseTrack18Writer(_TextFileWriter):
             "frame_id": frame_id,
             "vid_id": self._vid_id,
             "is_labeled": True,
-        })
+        } | _not_run(frame_result))
         for person in frame_result.people:
             annotation = self._annotation(person)
             if annotation is None:
@@ -216,7 +232,7 @@ class PoseTrack18Writer(_TextFileWriter):
             "bbox": [round(value, 2) for value in person.bbox],
             "bbox_head": [round(value, 2) for value in head_box],
             "bbox_head_derived": True,
-        }
+        } | _interpolated(person)
 
     def _finish(self):
         for image in self._images:
@@ -267,10 +283,10 @@ class OpenPoseWriter(TrackWriter):
                 "face_keypoints_2d": [], "hand_left_keypoints_2d": [], "hand_right_keypoints_2d": [],
                 "pose_keypoints_3d": [], "face_keypoints_3d": [],
                 "hand_left_keypoints_3d": [], "hand_right_keypoints_3d": [],
-            })
+            } | _interpolated(person))
         name = f"{self._stem}_{int(frame_result.index):012d}_keypoints.json"
         with open(os.path.join(self._output.temp_path, name), "w", encoding="utf-8") as file:
-            file.write(_dumps({"version": 1.3, "people": people}))
+            file.write(_dumps({"version": 1.3, "people": people} | _not_run(frame_result)))
             file.flush()
             os.fsync(file.fileno())
 
@@ -337,11 +353,13 @@ class CocoWriter(_TextFileWriter):
             image = {"image_id": int(stem) if stem.isdigit() else int(frame_result.index),
                      "file_name": name}
         detections = frame_result.detections
+        # A frame the network did not run on (--stride) has its interpolated people for these.
+        interpolated = {} if frame_result.network_ran else {"interpolated": True}
         for keypoints, score in zip(coco.to_coco17(detections.keypoints, self._names),
                                     detections.scores):
             keypoints = [round(float(v), 2) for v in keypoints.ravel()]
-            self._write_element(
-                image | {"category_id": 1, "keypoints": keypoints, "score": round(float(score), 4)})
+            self._write_element(image | {"category_id": 1, "keypoints": keypoints,
+                                         "score": round(float(score), 4)} | interpolated)
 
     def _finish(self):
         self._file.write("\n]\n")

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .appearance import describe, part_keypoints
+from .interpolation import interpolated_frame
 from .poses import Decoder, DecoderOptions, Poses
 from .results import FrameResult, Person
 from .step import NetworkStep
@@ -20,6 +21,10 @@ from .tracks import Detections, PoseTracker, TrackerOptions
 from .video import ShotChangeDetector
 
 ASSUMED_FPS = 25.0  # the clock's rate where frames come without times that move on
+# --stride auto: the largest stride that still runs the network on about this many frames a
+# second of video, and never one over MAX_AUTO_STRIDE.
+AUTO_PROCESSED_FPS = 10.0
+MAX_AUTO_STRIDE = 4
 
 
 @dataclass(frozen=True)
@@ -30,7 +35,8 @@ class TrackOptions:
     provider, precision: the engine (staf_deploy.engines); "auto" takes the fastest one that
     passed its accuracy check in the model card and is installed here.
     height: network input height (None: the model card's); multi_scale also runs 2x and 0.5x
-    that height and averages the fields (the paper's MS: 736, 368, 184).
+    that height and averages the fields (the paper's MS: 736, 368, 184); flip also runs the
+    mirror image and averages its fields, mirrored back (flip-test averaging).
     threads: onnxruntime intra-op threads (0: its default).
     detect_shots: reset the recurrent state at a detected shot change (the tracklets are kept
     for re-identification by looks, unless tracker.keep_tracks_at_shot_change is False).
@@ -38,6 +44,9 @@ class TrackOptions:
     tracker to re-identify lost tracklets by.
     stills: every frame is a photo of its own (staf_deploy.video.ImageSource), tracked as a
     first frame: no state, no tracklets carried from the one before.
+    stride: run the network on every stride-th frame only (and on the last, and on the frame
+    before a cut); the frames between get the people seen on both sides, interpolated
+    (staf_deploy.interpolation), so that every frame still has its FrameResult.
     tracker, decoder: the tracker's and the decoder's thresholds.
     """
     model: str | Path | None = None
@@ -45,12 +54,25 @@ class TrackOptions:
     precision: str = "auto"
     height: int | None = None
     multi_scale: bool = False
+    flip: bool = False
     threads: int = 0
     detect_shots: bool = True
     reidentify_by_appearance: bool = True
     stills: bool = False
+    stride: int = 1
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
     decoder: DecoderOptions = field(default_factory=DecoderOptions)
+
+    def __post_init__(self):
+        if not isinstance(self.stride, int) or self.stride < 1:
+            raise ValueError(f"stride must be a whole number of at least 1, not {self.stride!r}")
+        if self.stills and self.stride > 1:
+            raise ValueError("stride applies to a video; stills are photos of their own")
+
+
+def stride_for_fps(fps):
+    """The stride `--stride auto` picks for a video of `fps` frames a second (0: unknown, 1)."""
+    return int(min(max(fps // AUTO_PROCESSED_FPS, 1), MAX_AUTO_STRIDE))
 
 
 class Tracker:
@@ -64,7 +86,7 @@ class Tracker:
             model = DEFAULT_MODEL
         self.network = NetworkStep(model, provider=options.provider, precision=options.precision,
                                    height=options.height, multi_scale=options.multi_scale,
-                                   threads=options.threads)
+                                   threads=options.threads, flip=options.flip)
         self.card = self.network.card
         self.decoder = Decoder.from_card(self.card, options.decoder)
         self.poses = PoseTracker.from_card(self.card, options.tracker)
@@ -90,12 +112,42 @@ class Tracker:
             yield result
 
     def track_with_frames(self, frames, fps=0.0):
-        """As track, each result with its frame: (BGR frame, FrameResult). The one frame loop."""
+        """As track, each result with its frame: (BGR frame, FrameResult). The one frame loop.
+
+        With a stride over 1 the frames after a processed one are held back (stride - 1 at
+        most) until the next processed frame is tracked, then come out in order, interpolated.
+        Shot detection sees every frame; the frame before a cut is processed, so that nothing
+        is interpolated across it, and so is the last frame."""
         self.reset()
+        held, last = [], None  # frames since the last processed one; its FrameResult
         for position, item in enumerate(frames):
             index, time, frame = item if isinstance(item, tuple) else \
                 (position, position / fps if fps else 0.0, item)
-            yield frame, self.track_frame(frame, index, time)
+            starts_shot = self._starts_shot(frame)
+            if starts_shot and held:
+                last = yield from self._track_last_held(held, last)
+            if last is None or starts_shot or len(held) == self.options.stride - 1:
+                last = yield from self._track_after_held(held, last, frame, index, time,
+                                                         starts_shot)
+            else:
+                held.append((frame, index, time))
+        if held:
+            yield from self._track_last_held(held, last)
+
+    def _track_last_held(self, held, last):
+        """Process the last held frame (after the frames held before it); its FrameResult."""
+        frame, index, time = held.pop()
+        return (yield from self._track_after_held(held, last, frame, index, time, False))
+
+    def _track_after_held(self, held, last, frame, index, time, starts_shot):
+        """Track `frame`, then yield the held frames, interpolated between `last` and it, and
+        it, emptying `held`; its FrameResult."""
+        result = self._track(frame, index, time, starts_shot)
+        for held_frame, held_index, held_time in held:
+            yield held_frame, interpolated_frame(last, result, held_index, held_time)
+        held.clear()
+        yield frame, result
+        return result
 
     def shot_change(self):
         """Start a new shot: forget the recurrent state; the tracker keeps or drops its tracklets."""
@@ -108,9 +160,15 @@ class Tracker:
         """The FrameResult of the next frame (BGR) of the video, `time` seconds into it. Its
         timings: "network" (the step, resizing included), "decode" (poses, mapped to source
         pixels), "appearance" (where computed), "track"; shot detection is in none of them."""
+        return self._track(frame, index, time, self._starts_shot(frame))
+
+    def _starts_shot(self, frame):
+        return not self.options.stills and self.shots is not None and self.shots.update(frame)
+
+    def _track(self, frame, index, time, starts_shot):
         if self.options.stills:
             self.reset()
-        elif self.shots is not None and self.shots.update(frame):
+        elif starts_shot:
             self.shot_change()
         # The tracker's clock: the frame's time, or frames at ASSUMED_FPS where the time does
         # not move on (frames given without times).

@@ -20,7 +20,8 @@ def track_colour(track_id):
 
 
 class OverlayWriter(CommitsOnExit):
-    """Writes frames with each person's skeleton drawn over them to an mp4 (mp4v), atomically.
+    """Writes frames with each person's skeleton drawn over them to an mp4 (mp4v), atomically;
+    a person interpolated between processed frames (--stride) is drawn thinner.
 
     cv2.VideoWriter reports no write errors, so finish() reads the video back: one that is cut
     short or unreadable (a full disk) raises OutputError and is discarded.
@@ -59,14 +60,15 @@ class OverlayWriter(CommitsOnExit):
             raise ValueError(f"person {person.id} has keypoints of shape {keypoints.shape}, "
                              f"the skeleton wants ({self._keypoint_count}, 3)")
         colour = track_colour(person.id)
+        thickness = max(1, self._thickness // 2) if person.interpolated else self._thickness
         points = [(round(float(x)), round(float(y))) for x, y, _ in keypoints]
         found = keypoints[:, 2] > 0
         for a, b in self._limbs:
             if found[a] and found[b]:
-                cv2.line(canvas, points[a], points[b], colour, self._thickness, cv2.LINE_AA)
+                cv2.line(canvas, points[a], points[b], colour, thickness, cv2.LINE_AA)
         for point, is_found in zip(points, found):
             if is_found:
-                cv2.circle(canvas, point, self._thickness + 1, colour, -1, cv2.LINE_AA)
+                cv2.circle(canvas, point, thickness + 1, colour, -1, cv2.LINE_AA)
         if found.any():
             self._draw_label(canvas, str(person.id), person.bbox, colour)
 

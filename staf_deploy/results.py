@@ -10,6 +10,9 @@ class Person:
     id: int
     score: float
     keypoints: np.ndarray  # (K, 3): x, y, confidence in source-frame pixels; all 0 where missing
+    # True on a frame the network did not run on (TrackOptions.stride): the keypoints are
+    # interpolated between the processed frames either side.
+    interpolated: bool = False
 
     @property
     def bbox(self):
@@ -34,3 +37,6 @@ class FrameResult:
     # Seconds each stage took on this frame: "network", "decode", "track", and "appearance"
     # where appearances were computed.
     timings: dict = field(default_factory=dict)
+    # False on a frame skipped by TrackOptions.stride: its people are interpolated, its
+    # detections are those people, and it has no timings.
+    network_ran: bool = True

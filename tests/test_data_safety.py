@@ -339,14 +339,14 @@ def test_a_stop_signal_landing_in_a_finaliser_still_stops_the_run(tmp_path, monk
     # run went on to write everything and exit 0.
     from staf_deploy.pipeline import Tracker
 
-    real_track_frame = Tracker.track_frame
+    real_track = Tracker._track  # what the frame loop runs on each processed frame
 
-    def track_frame(self, frame, index=0, time_s=0.0):
+    def track(self, frame, index, time_s, starts_shot):
         if index == 1:
             SignalsWhenCollected()
-        return real_track_frame(self, frame, index, time_s)
+        return real_track(self, frame, index, time_s, starts_shot)
 
-    monkeypatch.setattr(Tracker, "track_frame", track_frame)
+    monkeypatch.setattr(Tracker, "_track", track)
     printed = []  # what Python would print as "Exception ignored in ..."
     monkeypatch.setattr(sys, "unraisablehook", printed.append)
     result, lines = run(SAMPLE, "-o", tmp_path / "t.json", "--max-frames", 4, "--height", 184)

@@ -3,6 +3,7 @@
 from pathlib import Path
 
 import click
+from click.core import ParameterSource
 
 from staf_deploy.skeletons import TOPOLOGIES
 
@@ -41,6 +42,9 @@ def main(model_type, topology, weights, from_model, image_mode_iterations, outpu
     from staf_export.export import (average_of_graphs, build_step, export_step, model_card,
                                      sha256_of, step_from_graph)
 
+    if from_model and click.get_current_context().get_parameter_source("weights") \
+            is ParameterSource.ENVIRONMENT:
+        weights = None  # STAF_PAF_WEIGHTS stands in for a missing --weights only
     sources = list(from_model) or ([weights] if weights else [])
     if not sources:
         raise click.ClickException(f"give --weights ({WEIGHTS_HELP}) or --from-model")

@@ -1,3 +1,4 @@
+import os
 import signal
 from pathlib import Path
 
@@ -16,6 +17,27 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
 REFERENCE = REPO.parent / "shared" / "reference"
 PAF_WEIGHTS = SHARED_DATA / "tfpose_mobilenet_thin_graph_opt.pb"
+SAMPLE = REPO / "samples" / "vtest-walkers.mp4"
+# The step graph exported once per session for each model type, each topology once among them
+# (every model type and topology is checked without an export in test_network.py).
+EXPORTED_TOPOLOGY = {"I": "A", "II": "B", "III": "C"}
+
+
+@pytest.fixture(autouse=True)
+def no_staf_variables(monkeypatch):
+    """Tests, and the processes they start, see none of the user's STAF_* settings; a test
+    that needs one sets it."""
+    for name in [name for name in os.environ if name.startswith("STAF_")]:
+        monkeypatch.delenv(name)
+
+
+def run(*args):
+    """staf-track in this process, quiet: its result and its output's lines."""
+    from click.testing import CliRunner
+    from staf_cli.track import main as staf_track
+
+    result = CliRunner().invoke(staf_track, [str(a) for a in args] + ["--quiet"])
+    return result, result.output.strip().splitlines()
 
 
 @pytest.fixture(scope="session")
@@ -23,3 +45,49 @@ def paf_weights():
     if not PAF_WEIGHTS.is_file():
         pytest.skip(f"{PAF_WEIGHTS} not present (see shared/data/MANIFEST.md to fetch it)")
     return PAF_WEIGHTS
+
+
+@pytest.fixture(scope="session")
+def model_one(paf_weights):
+    """Model I-B with the pretrained weights: the original network, and the teacher."""
+    from staf_export.export import build_step
+
+    return build_step("I", "B", graph_path=paf_weights)
+
+
+def randomised(module, seed=0):
+    """`module` with every parameter random (a step's TAF residual switched on among them)."""
+    import torch
+
+    generator = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for parameter in module.parameters():
+            parameter.copy_(0.1 * torch.randn(parameter.shape, generator=generator))
+    return module
+
+
+@pytest.fixture(scope="session")
+def exported_steps(tmp_path_factory, paf_weights):
+    """{model type: (step, graph path)}, exported once for the export, load-back, averaging and
+    Image Mode tests. Each step is the pretrained network with its TAF block random, so that the
+    TAF residual and the state's feature memory take part, and with two biases the exporter
+    treats specially: the warm start's all zero (it drops it), the residual's last equal to
+    values of a stage's (it shares equal values). Cards say "run 0" and carry measured figures
+    (which averaging drops)."""
+    torch = pytest.importorskip("torch")
+    from staf_export.export import build_step, export_step, model_card
+
+    folder = tmp_path_factory.mktemp("exported")
+    steps = {}
+    for model_type, topology in EXPORTED_TOPOLOGY.items():
+        step = build_step(model_type, topology, graph_path=paf_weights)
+        randomised(step.taf, seed=len(steps))
+        with torch.no_grad():
+            step.taf.warm_start.bias.zero_()
+            step.taf.residual.layers[4].pointwise.bias.copy_(
+                step.stages[1].paf.layers[4].pointwise.bias[:1].expand(step.taf_channels))
+        card = dict(model_card(step, training={"status": "run 0"}),
+                    measured={"engines": {"rows": [{"provider": "cpu", "precision": "fp32"}]}})
+        path = export_step(step, folder / f"{model_type}-{topology}.onnx", card)
+        steps[model_type] = step, path
+    return steps

@@ -9,10 +9,8 @@ import time
 import cv2
 import pytest
 
-from conftest import REPO
+from conftest import REPO, SAMPLE
 from staf_deploy.batch import BatchInputError, collect_inputs, output_names
-
-SAMPLE = REPO / "samples" / "vtest-walkers.mp4"
 
 
 def make_clips(folder, count=3, frames=3):
@@ -67,6 +65,7 @@ def staf_batch(*args):
                           capture_output=True, text=True, timeout=300, cwd=REPO)
 
 
+@pytest.mark.slow
 def test_three_clips_and_a_corrupt_file_on_a_local_ray(tmp_path):
     pytest.importorskip("ray")
     inputs = tmp_path / "in"

@@ -10,14 +10,7 @@ from click.testing import CliRunner
 from onnx import TensorProto, helper
 
 from staf_cli.track import main as staf_track
-from conftest import REPO, SHARED_DATA
-
-SAMPLE = REPO / "samples" / "vtest-walkers.mp4"
-
-
-def run(*args):
-    result = CliRunner().invoke(staf_track, [str(a) for a in args] + ["--quiet"])
-    return result, result.output.strip().splitlines()
+from conftest import SAMPLE, SHARED_DATA, run
 
 
 @pytest.fixture(scope="module")

@@ -6,12 +6,11 @@ import shutil
 import pytest
 from click.testing import CliRunner
 
-from conftest import REPO, SHARED_DATA
+from conftest import SAMPLE, SHARED_DATA
 from staf_cli.evaluate import main as staf_eval
 from staf_cli.track import main as staf_track
 
 COCO_LABELS = SHARED_DATA / "labelled" / "coco"
-SAMPLE = REPO / "samples" / "vtest-walkers.mp4"
 
 
 def _track(*arguments):

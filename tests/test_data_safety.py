@@ -21,19 +21,13 @@ import pytest
 from click.testing import CliRunner
 from onnx import TensorProto, helper
 
-from conftest import REPO
+from conftest import REPO, SAMPLE, run
 from staf_cli.track import main as staf_track
 from staf_deploy import formats, render
 from staf_deploy.card import CARD_KEY
 from staf_deploy.step import network_input_size
 
-SAMPLE = REPO / "samples" / "vtest-walkers.mp4"
 DEFAULT_MODEL = REPO / "models" / "staf-II-B-coco18.onnx"
-
-
-def run(*args):
-    result = CliRunner().invoke(staf_track, [str(a) for a in args] + ["--quiet"])
-    return result, result.output.strip().splitlines()
 
 
 def assert_one_line_failure(result, lines, *words):
@@ -571,6 +565,7 @@ def test_a_replaced_output_keeps_its_mode(tmp_path, output_format):
     assert out.is_dir() or json.loads(out.read_text())["frames"]
 
 
+@pytest.mark.slow
 def test_staf_export_refuses_a_missing_folder_as_staf_track_does(tmp_path, paf_weights):
     pytest.importorskip("torch")
     from staf_cli.export import main as staf_export
@@ -582,6 +577,7 @@ def test_staf_export_refuses_a_missing_folder_as_staf_track_does(tmp_path, paf_w
     assert everything_under(tmp_path) == []
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("flag", ["--weights", "--from-model"])
 def test_staf_export_never_writes_over_what_it_reads(tmp_path, flag, request):
     pytest.importorskip("torch")
@@ -595,6 +591,7 @@ def test_staf_export_never_writes_over_what_it_reads(tmp_path, flag, request):
     assert read.read_bytes() == source.read_bytes()
 
 
+@pytest.mark.slow
 def test_staf_export_from_a_file_that_is_not_a_step_graph_is_one_line(tmp_path):
     pytest.importorskip("torch")
     from staf_cli.export import main as staf_export

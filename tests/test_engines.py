@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
+from conftest import SAMPLE
 from staf_deploy import engines
 from staf_deploy.engines import Engine, EngineError, choose_engine
 from staf_deploy.step import FIELD_NAMES, NetworkStep
 from staf_deploy.video import open_video
 from staf_models import MODELS_DIR
 
-SAMPLE = MODELS_DIR.parent / "samples" / "vtest-walkers.mp4"
 MODEL_I = MODELS_DIR / "staf-I-B-coco18.onnx"
 
 

@@ -8,10 +8,9 @@ import json
 import subprocess
 import sys
 
-from conftest import REPO
+from conftest import REPO, SAMPLE
 from test_evaluation import posetrack18, predictions_for, two_people_three_frames
 
-SAMPLE = REPO / "samples" / "vtest-walkers.mp4"
 
 BLOCK_EVAL_EXTRA = """
 import importlib.abc, sys

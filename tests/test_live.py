@@ -11,10 +11,9 @@ import time
 
 import pytest
 
-from conftest import REPO
+from conftest import REPO, SAMPLE
 from staf_deploy.live import is_live
 
-SAMPLE = REPO / "samples" / "vtest-walkers.mp4"
 needs_ffmpeg = pytest.mark.skipif(shutil.which("ffmpeg") is None,
                                   reason="ffmpeg not installed (.ci/run installs it)")
 
@@ -94,6 +93,7 @@ def test_what_is_live():
     assert not is_live("video.mp4") and not is_live("/data/0.mp4") and not is_live("a/http://b")
 
 
+@pytest.mark.slow
 @needs_ffmpeg
 def test_served_stream_gives_lines_while_it_runs(served):
     run = Tracking(served.url, "--format", "jsonl", "-o", "-", "--duration", 4)
@@ -113,6 +113,7 @@ def test_served_stream_gives_lines_while_it_runs(served):
     assert len(stderr) == 1 and "frames tracked" in stderr[0] and "dropped" in stderr[0]
 
 
+@pytest.mark.slow
 @needs_ffmpeg
 def test_killed_stream_ends_with_status_1_and_whole_lines(served, tmp_path):
     out = tmp_path / "live.jsonl"
@@ -131,6 +132,7 @@ def test_killed_stream_ends_with_status_1_and_whole_lines(served, tmp_path):
     check_frame_lines(frames)
 
 
+@pytest.mark.slow
 @needs_ffmpeg
 def test_interrupted_run_keeps_whole_lines(served):
     run = Tracking(served.url, "--format", "jsonl", "-o", "-")

@@ -7,21 +7,20 @@ import numpy as np
 import onnx
 import onnxruntime as ort
 import pytest
+from click.testing import CliRunner
 
 torch = pytest.importorskip("torch")
 
-from conftest import REFERENCE, SHARED_DATA  # noqa: E402
-from staf_deploy.skeletons import SKELETONS, taf_links  # noqa: E402
-from staf_export.export import (CARD_KEY, build_step, export_step, model_card,  # noqa: E402
-                                step_from_graph)
-from staf_export.network import FEATURE_CHANNELS  # noqa: E402
+from conftest import EXPORTED_TOPOLOGY, REFERENCE, SHARED_DATA, randomised  # noqa: E402
+from staf_cli.export import main as staf_export  # noqa: E402
+from staf_deploy.skeletons import SKELETONS, TOPOLOGIES, taf_links  # noqa: E402
+from staf_export.export import (CARD_KEY, average_of_graphs, build_step,  # noqa: E402
+                                export_step, model_card, step_from_graph)
+from staf_export.network import FEATURE_CHANNELS, MODEL_TYPES  # noqa: E402
+
+pytestmark = pytest.mark.slow
 
 CASES = ["astronaut_432x368", "basketball1_656x368", "vtest400_656x496", "messi5_320x200"]
-
-
-@pytest.fixture(scope="module")
-def model_one(paf_weights):
-    return build_step("I", "B", graph_path=paf_weights)
 
 
 @pytest.fixture(scope="module")
@@ -62,12 +61,36 @@ def test_topology_b_warm_start_copies_each_limbs_paf(model_one):
         assert torch.allclose(tafs[0, 2 * index + 1], sign * pafs[0, cy])
 
 
-@pytest.mark.parametrize("model_type", ["I", "II", "III"])
-@pytest.mark.parametrize("topology", ["A", "B", "C"])
-def test_exported_step_matches_pytorch_over_a_real_sequence(tmp_path, paf_weights, real_frames,
-                                                             model_type, topology):
-    step = build_step(model_type, topology, graph_path=paf_weights)
-    path = export_step(step, tmp_path / "step.onnx", model_card(step))
+@pytest.mark.parametrize("model_type", MODEL_TYPES)
+@pytest.mark.parametrize("topology", TOPOLOGIES)
+def test_every_model_and_topology_has_the_cards_fields_and_state(model_type, topology):
+    """What the export of each of the nine writes and runs, short of exporting it (the test
+    below exports one of each model type, each topology once): the card's links, fields and
+    state, and the step's fields and next state in the card's channels and order."""
+    step = build_step(model_type, topology)
+    card = model_card(step)
+    assert card["taf_links"] == taf_links(SKELETONS["COCO-18"], topology)
+    assert card["model_type"] == model_type and card["topology"] == topology
+    state = step.zero_state(8, 10)
+    with torch.no_grad():
+        heatmaps, pafs, tafs, *next_state = step(torch.zeros(1, 64, 80, 3, dtype=torch.uint8),
+                                                 *state)
+    assert heatmaps.shape[1] == card["outputs"]["heatmaps"][1] == \
+        len(SKELETONS["COCO-18"]["keypoints"]) + 1
+    assert pafs.shape[1] == card["outputs"]["pafs"][1] == 2 * len(SKELETONS["COCO-18"]["limbs"])
+    assert tafs.shape[1] == card["outputs"]["tafs"][1] == 2 * len(card["taf_links"])
+    assert len(card["state"]) == len(state) == len(next_state)
+    for spec, before, after in zip(card["state"], state, next_state):
+        assert spec["output"] == "next_" + spec["input"]
+        assert before.shape == after.shape and list(after.shape[:2]) == spec["shape"][:2]
+    assert card["state"][-1]["input"] == "state_started" and next_state[-1][0] == 1.0
+
+
+@pytest.mark.parametrize("model_type", MODEL_TYPES)
+def test_exported_step_matches_pytorch_over_a_real_sequence(exported_steps, real_frames,
+                                                             model_type):
+    step, path = exported_steps[model_type]
+    topology = EXPORTED_TOPOLOGY[model_type]
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     card = json.loads(session.get_modelmeta().custom_metadata_map[CARD_KEY])
 
@@ -100,15 +123,6 @@ def test_exported_step_matches_pytorch_over_a_real_sequence(tmp_path, paf_weight
         assert sum(n.op_type == "Conv" for n in then_branch.node) == 20
 
 
-def randomised(step, seed=0):
-    """The step with every parameter random, the TAF residual switched on among them."""
-    generator = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        for parameter in step.parameters():
-            parameter.copy_(0.1 * torch.randn(parameter.shape, generator=generator))
-    return step
-
-
 def concatenated_step(step, features, previous):
     """One step as the paper writes it: every block on the concatenation of its inputs, the
     previous frame's features V^{t-1} kept whole. previous: None on a first frame, else
@@ -136,7 +150,7 @@ def concatenated_step(step, features, previous):
     return pafs, heatmaps, step.taf.warm_start(pafs) + step.taf.residual(block_input)
 
 
-@pytest.mark.parametrize("model_type", ["I", "II", "III"])
+@pytest.mark.parametrize("model_type", MODEL_TYPES)
 def test_the_state_memory_gives_the_fields_of_the_concatenated_blocks(model_type):
     """The state carries V^{t-1} as its share of each block's first layer; the fields must be
     those of the blocks run on the whole V^{t-1}, frame after frame."""
@@ -156,47 +170,60 @@ def test_the_state_memory_gives_the_fields_of_the_concatenated_blocks(model_type
     assert tafs.abs().max() > 0.1  # the residual took part
 
 
-def test_staf_export_averages_the_weights_of_several_graphs(tmp_path):
-    from click.testing import CliRunner
-    from staf_cli.export import main as staf_export
-
-    steps = [randomised(build_step("II", "B"), seed) for seed in (1, 2)]
-    paths = []
-    for number, step in enumerate(steps):
-        card = dict(model_card(step, training={"status": f"run {number}"}),
-                    measured={"engines": {"rows": [{"provider": "cpu", "precision": "fp32"}]}})
-        paths.append(export_step(step, tmp_path / f"run{number}.onnx", card))
-    result = CliRunner().invoke(staf_export, ["--from-model", str(paths[0]), "--from-model",
-                                              str(paths[1]), "-o", str(tmp_path / "mean.onnx")])
+def test_staf_export_averages_the_weights_of_several_graphs(tmp_path, exported_steps):
+    first, first_path = exported_steps["II"]
+    second = randomised(build_step("II", "B"), seed=2)
+    card = dict(model_card(second, training={"status": "run 1"}),
+                measured={"engines": {"rows": [{"provider": "cpu", "precision": "fp32"}]}})
+    second_path = export_step(second, tmp_path / "run1.onnx", card)
+    result = CliRunner().invoke(staf_export, ["--from-model", str(first_path), "--from-model",
+                                              str(second_path), "-o", str(tmp_path / "mean.onnx")])
     assert result.exit_code == 0, result.output
     mean, card = step_from_graph(tmp_path / "mean.onnx")
-    first, second = (step.state_dict() for step in steps)
+    weights = [step.state_dict() for step in (first, second)]
     for name, value in mean.state_dict().items():
-        assert torch.allclose(value, (first[name] + second[name]) / 2, atol=1e-7), name
+        assert torch.allclose(value, (weights[0][name] + weights[1][name]) / 2, atol=1e-7), name
     assert [run["training"]["status"] for run in card["training"]["averaged"]] == ["run 0",
                                                                                     "run 1"]
     assert "measured" not in card
 
-    other = export_step(build_step("II", "A"), tmp_path / "other.onnx",
-                        model_card(build_step("II", "A")))
-    result = CliRunner().invoke(staf_export, ["--from-model", str(paths[0]), "--from-model",
+    other = exported_steps["III"][1]  # another model type and topology
+    result = CliRunner().invoke(staf_export, ["--from-model", str(first_path), "--from-model",
                                               str(other), "-o", str(tmp_path / "bad.onnx")])
     assert result.exit_code == 1 and "differs" in result.output and "topology" in result.output
     assert len(result.output.strip().splitlines()) == 1 and not (tmp_path / "bad.onnx").exists()
+    loaded = step_from_graph(first_path)
+    with pytest.raises(ValueError, match="differs from b.onnx in its topology$"):
+        average_of_graphs(["b.onnx", "a.onnx"], [loaded, (loaded[0], dict(loaded[1],
+                                                                          topology="A"))])
 
 
-def test_a_graphs_weights_load_back_into_the_step(tmp_path):
+@pytest.mark.parametrize("model_type", MODEL_TYPES)
+def test_a_graphs_weights_load_back_into_the_step(exported_steps, model_type):
     """staf-export --from-model rebuilds the step from a graph's weights, including the biases
     the exporter drops (all zero) or shares (equal values)."""
-    step = randomised(build_step("II", "B"))
-    with torch.no_grad():
-        step.taf.warm_start.bias.zero_()
-        step.taf.residual.layers[4].pointwise.bias.copy_(step.stages[1].paf.layers[4]
-                                                         .pointwise.bias[:1].expand(76))
-    path = export_step(step, tmp_path / "step.onnx", model_card(step))
+    step, path = exported_steps[model_type]
     loaded, card = step_from_graph(path)
-    assert card["model_type"] == "II" and card["state"] == model_card(step)["state"]
+    assert card["model_type"] == model_type and card["state"] == model_card(step)["state"]
     ours, theirs = loaded.state_dict(), step.state_dict()
     assert ours.keys() == theirs.keys()
     for name in ours:
         assert torch.equal(ours[name], theirs[name]), name
+
+
+
+def test_staf_paf_weights_stands_in_only_for_a_missing_weights_option(tmp_path, monkeypatch,
+                                                                      paf_weights):
+    notes = tmp_path / "notes.onnx"
+    notes.write_text("not a model")
+    monkeypatch.setenv("STAF_PAF_WEIGHTS", str(paf_weights))
+    result = CliRunner().invoke(staf_export, ["--from-model", str(notes), "-o",
+                                              str(tmp_path / "out.onnx")])
+    assert result.exit_code == 1 and "not a STAF step graph" in result.output, result.output
+    result = CliRunner().invoke(staf_export, ["--weights", str(paf_weights), "--from-model",
+                                              str(notes), "-o", str(tmp_path / "out.onnx")])
+    assert result.exit_code == 1 and "not both" in result.output, result.output
+    monkeypatch.setenv("STAF_PAF_WEIGHTS", str(tmp_path / "missing.pb"))
+    result = CliRunner().invoke(staf_export, ["-o", str(tmp_path / "out.onnx")])
+    assert result.exit_code == 1 and "missing.pb: no such file" in result.output, result.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.onnx"]

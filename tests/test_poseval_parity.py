@@ -12,6 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 import poseval_fixtures as fixtures
+from conftest import SAMPLE
 from staf_cli.evaluate import main as staf_eval
 from staf_cli.track import main as staf_track
 from staf_deploy.evaluation import Rules, evaluate
@@ -19,9 +20,6 @@ from staf_deploy.formats import PoseTrack18Writer
 from staf_deploy.posetrack import JOINTS
 from staf_deploy.results import FrameResult, Person
 from staf_deploy.skeletons import SKELETONS
-
-
-SAMPLE = fixtures.REPO / "samples" / "vtest-walkers.mp4"
 
 pytestmark = pytest.mark.skipif(
     not fixtures.poseval_available(),

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-import onnxruntime as ort
+
+from .runtime import cpu_session
 
 NUM_KEYPOINTS = 17
 
@@ -20,12 +21,7 @@ class MoveNetMultiPose:
     def __init__(self, onnx_path, size=480, threads=2):
         if size % 32:
             raise ValueError(f"MoveNet needs a size that is a multiple of 32, not {size}")
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = threads
-        options.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(str(onnx_path), options,
-                                            providers=["CPUExecutionProvider"])
-        self.input_name = self.session.get_inputs()[0].name
+        self.session, self.input_name = cpu_session(onnx_path, threads)
         self.size = size
         self.name = f"MoveNet MultiPose {size}"
 

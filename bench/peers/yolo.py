@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-import onnxruntime as ort
+
+from .runtime import cpu_session
 
 NUM_KEYPOINTS = 17
 
@@ -60,12 +61,7 @@ def non_max_suppression(boxes, scores, iou_threshold, max_detections):
 class YoloPose:
     def __init__(self, onnx_path, size=640, score_threshold=0.001, iou_threshold=0.7,
                  max_detections=300, threads=2):
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = threads
-        options.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(str(onnx_path), options,
-                                            providers=["CPUExecutionProvider"])
-        self.input_name = self.session.get_inputs()[0].name
+        self.session, self.input_name = cpu_session(onnx_path, threads)
         graph_size = self.session.get_inputs()[0].shape[2:]
         if list(graph_size) != [size, size]:
             raise ValueError(f"{onnx_path} takes {graph_size}, not {size}x{size}")

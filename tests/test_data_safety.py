@@ -19,13 +19,13 @@ import numpy as np
 import onnx
 import pytest
 from click.testing import CliRunner
-from onnx import TensorProto, helper
 
 from conftest import REPO, SAMPLE, run
 from staf_cli.track import main as staf_track
 from staf_deploy import formats, render
 from staf_deploy.card import CARD_KEY
 from staf_deploy.step import network_input_size
+from tiny_step import zero_step_graph
 
 DEFAULT_MODEL = REPO / "models" / "staf-II-B-coco18.onnx"
 
@@ -386,47 +386,6 @@ def shipped_card():
     return json.loads(next(p.value for p in model.metadata_props if p.key == CARD_KEY))
 
 
-def tiny_step_model(path, card_text, heatmap_channels=None, state_channels=None):
-    """A STAF step graph in a few nodes: zero fields from the image pooled to the stride grid,
-    the state passed through. The channel counts are the card's unless given."""
-    card = shipped_card()
-    stride = card["stride"]
-    channels = {name: shape[1] for name, shape in card["outputs"].items()}
-    if heatmap_channels is not None:
-        channels["heatmaps"] = heatmap_channels
-    nodes = [helper.make_node("Cast", ["image"], ["float_image"], to=TensorProto.FLOAT),
-             helper.make_node("Transpose", ["float_image"], ["planes"], perm=[0, 3, 1, 2]),
-             helper.make_node("AveragePool", ["planes"], ["pooled"],
-                              kernel_shape=[stride, stride], strides=[stride, stride])]
-    initializers, outputs = [], []
-    for name in ("heatmaps", "pafs", "tafs"):
-        initializers.append(helper.make_tensor(f"{name}_weights", TensorProto.FLOAT,
-                                               [channels[name], 3, 1, 1],
-                                               [0.0] * channels[name] * 3))
-        nodes.append(helper.make_node("Conv", ["pooled", f"{name}_weights"], [name]))
-        outputs.append(helper.make_tensor_value_info(name, TensorProto.FLOAT, None))
-    inputs = [helper.make_tensor_value_info("image", TensorProto.UINT8, [1, "H", "W", 3])]
-    for number, spec in enumerate(card["state"]):
-        dims = [f"{d}" if isinstance(d, str) else d for d in spec["shape"]]
-        inputs.append(helper.make_tensor_value_info(spec["input"], TensorProto.FLOAT, dims))
-        if number == 0 and state_channels is not None:  # hand back fewer channels than it took
-            initializers.append(helper.make_tensor("keep", TensorProto.INT64, [1],
-                                                   [state_channels]))
-            initializers.append(helper.make_tensor("zero", TensorProto.INT64, [1], [0]))
-            initializers.append(helper.make_tensor("axis", TensorProto.INT64, [1], [1]))
-            nodes.append(helper.make_node("Slice", [spec["input"], "zero", "keep", "axis"],
-                                          [spec["output"]]))
-        else:
-            nodes.append(helper.make_node("Identity", [spec["input"]], [spec["output"]]))
-        outputs.append(helper.make_tensor_value_info(spec["output"], TensorProto.FLOAT, None))
-    graph = helper.make_graph(nodes, "tiny-step", inputs, outputs, initializers)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
-    entry = model.metadata_props.add()
-    entry.key, entry.value = CARD_KEY, card_text
-    onnx.save(model, str(path))
-    return path
-
-
 def edited_card(edit):
     card = shipped_card()
     edit(card)
@@ -455,14 +414,14 @@ BAD_CARDS = {
 @pytest.mark.parametrize("case", BAD_CARDS)
 def test_a_bad_model_card_is_one_line(tmp_path, case):
     text, word = BAD_CARDS[case]
-    model = tiny_step_model(tmp_path / "bad.onnx", text)
+    model = zero_step_graph(tmp_path / "bad.onnx", shipped_card(), text)
     result, lines = run(SAMPLE, "-o", tmp_path / "t.json", "--model", model, "--max-frames", 2)
     assert_one_line_failure(result, lines, str(model), word)
     assert everything_under(tmp_path) == ["bad.onnx"]
 
 
 def test_the_tiny_model_with_its_card_runs(tmp_path):
-    model = tiny_step_model(tmp_path / "tiny.onnx", json.dumps(shipped_card()))
+    model = zero_step_graph(tmp_path / "tiny.onnx", shipped_card())
     result, _ = run(SAMPLE, "-o", tmp_path / "t.json", "--model", model, "--max-frames", 2)
     assert result.exit_code == 0, result.output
     assert [f["people"] for f in json.loads((tmp_path / "t.json").read_text())["frames"]] == [[], []]
@@ -471,7 +430,7 @@ def test_the_tiny_model_with_its_card_runs(tmp_path):
 @pytest.mark.parametrize("broken, word", [({"heatmap_channels": 5}, "heatmaps"),
                                           ({"state_channels": 7}, "next_state_taf_memory")])
 def test_outputs_that_break_the_card_stop_at_the_first_frame(tmp_path, broken, word):
-    model = tiny_step_model(tmp_path / "liar.onnx", json.dumps(shipped_card()), **broken)
+    model = zero_step_graph(tmp_path / "liar.onnx", shipped_card(), **broken)
     result, lines = run(SAMPLE, "-o", tmp_path / "t.json", "--model", model, "--max-frames", 3)
     assert_one_line_failure(result, lines, str(model), word, "model card says")
     assert everything_under(tmp_path) == ["liar.onnx"]

@@ -44,10 +44,17 @@ def gain_ramp(frames, gain, over=5):
 def with_flare(frame, centre, radius):
     """A sun flare: a white disc of `radius` px, fading out over another fifth of it, added."""
     height, width = frame.shape[:2]
-    rows, cols = np.mgrid[0:height, 0:width]
+    reach = 1.2 * radius  # no light beyond: the rest of the frame is left as it is
+    top, left = max(int(centre[1] - reach), 0), max(int(centre[0] - reach), 0)
+    bottom = min(int(np.ceil(centre[1] + reach)) + 1, height)
+    right = min(int(np.ceil(centre[0] + reach)) + 1, width)
+    rows, cols = np.mgrid[top:bottom, left:right]
     distance = np.hypot(cols - centre[0], rows - centre[1])
     light = np.clip(5.0 - 5.0 * distance / radius + 1.0, 0, 1)[..., None] * 255
-    return np.clip(frame.astype(np.float32) + light, 0, 255).astype(np.uint8)
+    flared = frame.copy()
+    flared[top:bottom, left:right] = np.clip(frame[top:bottom, left:right].astype(np.float32)
+                                             + light, 0, 255).astype(np.uint8)
+    return flared
 
 
 def moving_flare(frames, radius=200, appear_at=None):

@@ -29,7 +29,7 @@ import click
               help="Frames per Video Mode window (default 8).")
 @click.option("--recovery", type=click.FloatRange(0, 1), default=None,
               help="Share of windows whose state is corrupted at one frame (default 0; run C of "
-                   "models/README.md used 0.3).")
+                   "docs/training/README.md used 0.3).")
 @click.option("--image-mode-iterations", type=click.IntRange(1), default=None,
               help="Recurrent iterations on a first frame, the card's k (default 1; run D used 3).")
 @click.option("--image-mode-share", type=click.FloatRange(0, 1), default=None,

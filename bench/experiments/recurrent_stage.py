@@ -7,7 +7,7 @@ Model I's six-stage output on the same frames. The stage that drifts least wins.
     python -m bench.experiments.recurrent_stage --weights graph_opt.pb [--frames 30]
 
 Found: pretrained stage 3 drifts least; it is the recurrent stage of Models II and III
-(models/README.md).
+(docs/training/README.md, "Which pretrained stage is the recurrent stage").
 """
 
 import argparse

@@ -20,7 +20,7 @@ it, as the paper's phases do:
   out.
 
 Image Mode samples and recovery are options (`TrainingConfig`), off in the defaults: at this
-budget neither paid (models/README.md, "Model II training").
+budget neither paid (docs/training/README.md, "Model II: what each change gave").
 
 Model II trains in two phases, as in the paper: first the recurrent PAF and heatmap stage, then,
 with that locked, the TAF block on the student's own fields. Model III's PAFs and TAFs come from
@@ -51,7 +51,7 @@ class TrainingConfig:
     model_type: str = "II"
     topology: str = "B"
     seed: int = 0
-    # The defaults are run B of models/README.md's ablation, the first of the four runs whose
+    # The defaults are run B of docs/training/README.md, the first of the four runs whose
     # weight average is the shipped Model II-B: Image Mode and recovery augmentation are there
     # to turn on, but did not pay at this budget.
     spatial_steps: int = 1000  # phase 1: the recurrent stage

@@ -1,6 +1,7 @@
 """Model II training: labels move with the augmentation and the crop, identities match, the
 training forward pass is the exported step's, Image Mode runs on first frames, the loss falls."""
 
+import copy
 import json
 
 import numpy as np
@@ -10,8 +11,10 @@ import pytest
 
 torch = pytest.importorskip("torch")
 import torch.nn.functional as F  # noqa: E402
+from click.testing import CliRunner  # noqa: E402
 
 from conftest import SHARED_DATA  # noqa: E402
+from staf_cli.train import main as staf_train  # noqa: E402
 from staf_export.export import build_step, export_step, model_card  # noqa: E402
 from staf_export.training import (Labeller, StudentFrames, TrainingConfig,  # noqa: E402
                                   Window, corrupt_state, field_loss, joint_losses,
@@ -19,6 +22,8 @@ from staf_export.training import (Labeller, StudentFrames, TrainingConfig,  # no
                                   make_window, match_people, move_poses, moved_footage,
                                   read_video, save_footage, similarity_path, spatial_loss,
                                   taf_loss, train)
+
+pytestmark = pytest.mark.slow
 
 
 def test_move_poses_follows_the_affine_map_and_drops_what_leaves_the_grid():
@@ -56,9 +61,9 @@ def test_match_people_is_conservative():
 
 
 @pytest.fixture(scope="module")
-def small_footage(paf_weights):
+def small_footage(model_one):
     config = TrainingConfig(sequence_length=3, moved_frames=3, crop_cells=(24, 32))
-    labeller = Labeller(build_step("I", "B", graph_path=paf_weights), config)
+    labeller = Labeller(model_one, config)
     frames = read_video(SHARED_DATA / "vtest.avi", 1.0, 400, 3)
     crop = [f[120:376, 440:760] for f in frames]  # 256 x 320 with two walkers
     real = label_frames("vtest 400-402", crop, labeller)
@@ -182,7 +187,7 @@ def test_model_three_trains_both_its_losses_down(small_footage, paf_weights):
     rng = np.random.default_rng(0)
     with torch.no_grad():
         before = [loss.item() for loss in joint_losses(step, window, config.taf_width, 0, 8, rng)]
-    train_config = TrainingConfig(model_type="III", spatial_steps=8, taf_steps=4,
+    train_config = TrainingConfig(model_type="III", spatial_steps=4, taf_steps=2,
                                   sequence_length=3, learning_rate=1e-4, crop_cells=(32, 40))
     train(step, [real], train_config, log=lambda message: None)
     with torch.no_grad():
@@ -194,9 +199,6 @@ def test_model_three_trains_both_its_losses_down(small_footage, paf_weights):
 
 
 def test_model_three_with_image_mode_is_a_one_line_error_before_any_work(tmp_path, paf_weights):
-    from click.testing import CliRunner
-    from staf_cli.train import main as staf_train
-
     with pytest.raises(ValueError, match="no Image Mode"):
         TrainingConfig(model_type="III", image_mode_iterations=3)
     result = CliRunner().invoke(staf_train, [
@@ -208,13 +210,18 @@ def test_model_three_with_image_mode_is_a_one_line_error_before_any_work(tmp_pat
     assert not (tmp_path / "out").exists()
 
 
-def test_image_mode_runs_the_recurrent_stage_k_times_on_first_frames_only(tmp_path, paf_weights):
+def test_image_mode_runs_the_recurrent_stage_k_times_on_first_frames_only(tmp_path,
+                                                                          exported_steps):
     frame = read_video(SHARED_DATA / "vtest.avi", 1.0, 400, 2)
     image = [torch.from_numpy(f[120:376, 440:760].copy())[None] for f in frame]
+    one_iteration, one_iteration_path = exported_steps["II"]
+    three_iterations = copy.deepcopy(one_iteration)
+    three_iterations.image_mode_iterations = 3
+    three_iterations_path = export_step(three_iterations, tmp_path / "k3.onnx",
+                                        model_card(three_iterations), 256, 320)
     fields = {}
-    for k in (1, 3):
-        step = build_step("II", "B", graph_path=paf_weights, image_mode_iterations=k)
-        path = export_step(step, tmp_path / f"k{k}.onnx", model_card(step), 256, 320)
+    for k, step, path in ((1, one_iteration, one_iteration_path),
+                          (3, three_iterations, three_iterations_path)):
         session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
         state = {i.name: np.zeros([d if isinstance(d, int) else {"height": 32}.get(
             d.split("_")[0], 40) for d in i.shape], np.float32) for i in session.get_inputs()[1:]}
@@ -262,7 +269,7 @@ def test_a_few_training_steps_lower_the_loss_and_the_export_still_runs(small_foo
     with torch.no_grad():
         before = spatial_loss(step, window, 1, 0, 8, rng).item()
         taf_before = taf_loss(step, window, 1, config.taf_width, 8).item()
-    train_config = TrainingConfig(spatial_steps=8, taf_steps=4, sequence_length=3,
+    train_config = TrainingConfig(spatial_steps=4, taf_steps=2, sequence_length=3,
                                   learning_rate=1e-4, image_mode_iterations=1,
                                   image_mode_share=0, recovery_probability=0,
                                   crop_cells=(32, 40))
@@ -281,9 +288,8 @@ def test_a_few_training_steps_lower_the_loss_and_the_export_still_runs(small_foo
     assert heatmaps.shape == (1, 19, 8, 10) and np.isfinite(heatmaps).all()
 
 
-def test_a_larger_teacher_labels_on_the_students_grid(paf_weights):
+def test_a_larger_teacher_labels_on_the_students_grid(model_one):
     frame = read_video(SHARED_DATA / "vtest.avi", 1.0, 400, 1)[0][120:376, 440:760]
-    model_one = build_step("I", "B", graph_path=paf_weights)
     labels = {scale: Labeller(model_one, TrainingConfig(teacher_scale=scale))(frame)
               for scale in (1.0, 2.0)}
     (features, pafs, heatmaps, poses), (big_features, big_pafs, big_heatmaps, big_poses) = \

@@ -7,12 +7,13 @@ of `python -m bench labelled` (human labels, pooled). Tracking: cam02.mp4 (held 
 training run), 100 frames at 60 fps, against the pseudo-ground-truth of bench/common.py (Model
 I-B at height 736 with the default decoder; no human labels exist for this clip).
 
-Found (docs/decoder_on_labels.json, this machine's run): ranking people by their summed
-keypoint confidences instead of OpenPose's mean score, and scoring limbs up to half the grid's
-height instead of 0.35, took pooled AP from 29.9 to 32.4 with cam02's MOTA and id switches
-unchanged, so both are the defaults. Flip-test averaging adds about 5 AP at twice the network
-cost, so it is an option (--flip). A PAF fraction of 0.7 (OpenPose: 0.8) added 0.1 AP but 4 id
-switches on cam02, so it stays at 0.8.
+Found (docs/decoder_on_labels.json, 2026-12-17, Xeon with AMX): ranking people by their summed
+keypoint confidences instead of OpenPose's mean score (31.5 alone) and scoring limbs up to half
+the grid's height instead of 0.35 (31.2 alone) took pooled AP from 29.9 to 32.4 together, with
+cam02 unchanged (AP 77.7, MOTA 60.3, no id switch), so both are the defaults. A PAF fraction of
+0.7 (OpenPose: 0.8) added 0.2 AP and 4 id switches on cam02, so it stays 0.8. Flip-test
+averaging gives 37.1 AP, and on cam02 AP 81.4 and MOTA 65.9, at twice the network's cost: an
+option (--flip), not the default.
 """
 
 import argparse

@@ -5,11 +5,11 @@ For each clip, each tested model and each stride, the model runs on every stride
 the people seen on both sides, interpolated. Scored on every frame, interpolated ones
 included, against the pseudo-ground-truth of bench/common.py (Model I-B tracked by STAF at the
 full frame rate and the clip's larger input height; no human labels exist for these clips),
-as bench/framerate.py scores it. The strides of one clip run one after another in the same
-process, each on a tracker warmed up by one untimed frame; fps counts written frames per wall
-second from the video's first frame to the last result (video decode included, as in
-staf-track), CPU s per frame the process's CPU time (all threads), which a shared machine
-sways less than wall time.
+as bench/framerate.py scores it. The strides of one clip take turns in the same process,
+`--repeats` times over, each on its own tracker warmed up by one untimed frame, and each
+stride's fastest run counts (a shared machine's load changes as they go): fps counts written
+frames per wall second from the video's first frame to the last result (video decode
+included, as in staf-track), CPU s per frame the process's CPU time (all threads).
 
     python -m bench stride [--models M.onnx ...] [--clips cam02.mp4 vtest.avi] [--max-frames N]
 """
@@ -32,26 +32,44 @@ def add_arguments(parser):
     add_max_frames(parser, None, "frames per clip (default: 100 of cam02.mp4, 150 of vtest.avi)")
     parser.add_argument("--height", type=int, default=368, help="the tested models' input height")
     parser.add_argument("--strides", nargs="+", type=int, default=list(STRIDES))
+    parser.add_argument("--repeats", type=int, default=2,
+                        help="timed runs of each stride, taking turns; the fastest counts")
 
 
-def track_strided(model, chosen, stride, height):
-    """([FrameResult] of every frame, wall seconds, CPU seconds) at `stride`."""
+def warmed_tracker(model, chosen, stride, height):
     from staf_deploy.pipeline import Tracker, TrackOptions
 
     tracker = Tracker(TrackOptions(model=model, provider="cpu", height=height, stride=stride))
     _, _, first = next(kept_frames(chosen))
-    tracker.track_frame(first)  # warm-up, untimed; track() starts afresh
+    tracker.track_frame(first)  # untimed; track() starts afresh
+    return tracker
+
+
+def timed_tracking(tracker, chosen):
+    """([FrameResult] of every frame of the clip, wall seconds, CPU seconds)."""
     wall, cpu = time.perf_counter(), time.process_time()
     results = list(tracker.track(kept_frames(chosen)))
     return results, time.perf_counter() - wall, time.process_time() - cpu
+
+
+def fastest_runs(trackers, chosen, repeats):
+    """{stride: (results, wall seconds, CPU seconds)}: the trackers take turns `repeats` times;
+    each stride's fewest seconds (its results are the same every time)."""
+    runs = {}
+    for _ in range(repeats):
+        for stride, tracker in trackers.items():
+            results, wall, cpu = timed_tracking(tracker, chosen)
+            first = runs.get(stride, (results, wall, cpu))
+            runs[stride] = first[0], min(wall, first[1]), min(cpu, first[2])
+    return runs
 
 
 def run(args):
     from staf_deploy.pipeline import stride_for_fps
     from staf_deploy.video import open_video
 
-    print(f"stride on {machine_line(machine())}; tested models at height {args.height}; MOTA, "
-          "AP in %, id switches summed over 15 joints")
+    print(f"stride on {machine_line(machine())}; tested models at height {args.height}; "
+          f"fastest of {args.repeats} runs; MOTA, AP in %, id switches summed over 15 joints")
     print(f"{'clip':<12}{'model':<23}{'stride':>7}{'run':>9}{'fps':>7}{'CPU s/f':>9}"
           f"{'MOTA':>7}{'AP':>7}{'IDsw':>6}{'tracks':>7}")
     rows, ground_truths, auto = [], [], {}
@@ -62,8 +80,10 @@ def run(args):
         gt_results, card = pseudo_ground_truth(chosen)
         ground_truths.append(ground_truth_row(chosen, gt_results))
         for model in args.models:
-            for stride in args.strides:
-                results, wall, cpu = track_strided(model, chosen, stride, args.height)
+            trackers = {stride: warmed_tracker(model, chosen, stride, args.height)
+                        for stride in args.strides}
+            for stride, (results, wall, cpu) in fastest_runs(trackers, chosen,
+                                                             args.repeats).items():
                 rows.append({"clip": name, "model": Path(model).name, "stride": stride,
                              "frames": len(results),
                              "frames_run": sum(r.network_ran for r in results),
@@ -72,7 +92,8 @@ def run(args):
                              **score(gt_results, results, video_info, card)})
                 print_row(rows[-1])
     return {"models": [Path(model).name for model in args.models], "height": args.height,
-            "machine": machine(), "ground_truth": ground_truths, "auto": auto, "rows": rows}
+            "repeats": args.repeats, "machine": machine(), "ground_truth": ground_truths,
+            "auto": auto, "rows": rows}
 
 
 def print_row(row):
@@ -116,8 +137,9 @@ def section(figures, out):
         "`interpolated`. Scored on every frame against the **pseudo-ground-truth** (the model "
         "below at the full frame rate and a larger height, as in the frame-rate section; its ids "
         "come from STAF's own tracker), under the corrected rules. fps: frames written per wall "
-        "second, video decode included; CPU s per frame: the process's CPU time, which a shared "
-        f"machine sways less. Machine: {machine_line(figures['machine'])}.",
+        "second, video decode included; CPU s per frame: the process's CPU time (all threads); "
+        f"the strides took turns, each one's fastest of {figures['repeats']} runs counting. "
+        f"Machine: {machine_line(figures['machine'])}.",
         "",
         table(["clip", "frames", "pseudo-GT model", "height", "people per frame", "tracks"],
               [[g["clip"], f"0-{g['frames'] - 1}", g["model"], g["height"],

@@ -1,4 +1,5 @@
-"""The frames between two processed ones (TrackOptions.stride): people interpolated, nobody invented."""
+"""The frames between two processed ones (TrackOptions.stride): people interpolated, none
+invented."""
 
 import numpy as np
 

@@ -1,3 +1,4 @@
+import functools
 import os
 import signal
 from pathlib import Path
@@ -12,6 +13,11 @@ for _number, _handler in ((signal.SIGINT, signal.default_int_handler),
                           (getattr(signal, "SIGHUP", None), signal.SIG_DFL)):
     if _number is not None and signal.getsignal(_number) is signal.SIG_IGN:
         signal.signal(_number, _handler)
+
+# PyTorch's OpenMP threads spin while they wait for work; on a busy two-core machine that
+# spinning starves the thread they wait for, and the torch tests took 5 to 10 times as long
+# (and as much CPU). Set before any test module imports torch.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
@@ -67,27 +73,29 @@ def randomised(module, seed=0):
 
 
 @pytest.fixture(scope="session")
-def exported_steps(tmp_path_factory, paf_weights):
-    """{model type: (step, graph path)}, exported once for the export, load-back, averaging and
-    Image Mode tests. Each step is the pretrained network with its TAF block random, so that the
-    TAF residual and the state's feature memory take part, and with two biases the exporter
-    treats specially: the warm start's all zero (it drops it), the residual's last equal to
-    values of a stage's (it shares equal values). Cards say "run 0" and carry measured figures
-    (which averaging drops)."""
+def exported_step(tmp_path_factory, paf_weights):
+    """exported_step(model type) -> (step, graph path), exported on the first call of the
+    session for the export, load-back, averaging and Image Mode tests. Each step is the
+    pretrained network with its TAF block random, so that the TAF residual and the state's
+    feature memory take part, and with two biases the exporter treats specially: the warm
+    start's all zero (it drops it), the residual's last equal to values of a stage's (it shares
+    equal values). Cards say "run 0" and carry measured figures (which averaging drops)."""
     torch = pytest.importorskip("torch")
     from staf_export.export import build_step, export_step, model_card
 
     folder = tmp_path_factory.mktemp("exported")
-    steps = {}
-    for model_type, topology in EXPORTED_TOPOLOGY.items():
+
+    @functools.cache
+    def exported(model_type):
+        topology = EXPORTED_TOPOLOGY[model_type]
         step = build_step(model_type, topology, graph_path=paf_weights)
-        randomised(step.taf, seed=len(steps))
+        randomised(step.taf, seed=list(EXPORTED_TOPOLOGY).index(model_type))
         with torch.no_grad():
             step.taf.warm_start.bias.zero_()
             step.taf.residual.layers[4].pointwise.bias.copy_(
                 step.stages[1].paf.layers[4].pointwise.bias[:1].expand(step.taf_channels))
         card = dict(model_card(step, training={"status": "run 0"}),
                     measured={"engines": {"rows": [{"provider": "cpu", "precision": "fp32"}]}})
-        path = export_step(step, folder / f"{model_type}-{topology}.onnx", card)
-        steps[model_type] = step, path
-    return steps
+        return step, export_step(step, folder / f"{model_type}-{topology}.onnx", card)
+
+    return exported

@@ -87,9 +87,9 @@ def test_every_model_and_topology_has_the_cards_fields_and_state(model_type, top
 
 
 @pytest.mark.parametrize("model_type", MODEL_TYPES)
-def test_exported_step_matches_pytorch_over_a_real_sequence(exported_steps, real_frames,
+def test_exported_step_matches_pytorch_over_a_real_sequence(exported_step, real_frames,
                                                              model_type):
-    step, path = exported_steps[model_type]
+    step, path = exported_step(model_type)
     topology = EXPORTED_TOPOLOGY[model_type]
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     card = json.loads(session.get_modelmeta().custom_metadata_map[CARD_KEY])
@@ -170,8 +170,8 @@ def test_the_state_memory_gives_the_fields_of_the_concatenated_blocks(model_type
     assert tafs.abs().max() > 0.1  # the residual took part
 
 
-def test_staf_export_averages_the_weights_of_several_graphs(tmp_path, exported_steps):
-    first, first_path = exported_steps["II"]
+def test_staf_export_averages_the_weights_of_several_graphs(tmp_path, exported_step):
+    first, first_path = exported_step("II")
     second = randomised(build_step("II", "B"), seed=2)
     card = dict(model_card(second, training={"status": "run 1"}),
                 measured={"engines": {"rows": [{"provider": "cpu", "precision": "fp32"}]}})
@@ -187,7 +187,7 @@ def test_staf_export_averages_the_weights_of_several_graphs(tmp_path, exported_s
                                                                                     "run 1"]
     assert "measured" not in card
 
-    other = exported_steps["III"][1]  # another model type and topology
+    other = exported_step("III")[1]  # another model type and topology
     result = CliRunner().invoke(staf_export, ["--from-model", str(first_path), "--from-model",
                                               str(other), "-o", str(tmp_path / "bad.onnx")])
     assert result.exit_code == 1 and "differs" in result.output and "topology" in result.output
@@ -199,10 +199,10 @@ def test_staf_export_averages_the_weights_of_several_graphs(tmp_path, exported_s
 
 
 @pytest.mark.parametrize("model_type", MODEL_TYPES)
-def test_a_graphs_weights_load_back_into_the_step(exported_steps, model_type):
+def test_a_graphs_weights_load_back_into_the_step(exported_step, model_type):
     """staf-export --from-model rebuilds the step from a graph's weights, including the biases
     the exporter drops (all zero) or shares (equal values)."""
-    step, path = exported_steps[model_type]
+    step, path = exported_step(model_type)
     loaded, card = step_from_graph(path)
     assert card["model_type"] == model_type and card["state"] == model_card(step)["state"]
     ours, theirs = loaded.state_dict(), step.state_dict()

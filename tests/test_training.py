@@ -187,7 +187,7 @@ def test_model_three_trains_both_its_losses_down(small_footage, paf_weights):
     rng = np.random.default_rng(0)
     with torch.no_grad():
         before = [loss.item() for loss in joint_losses(step, window, config.taf_width, 0, 8, rng)]
-    train_config = TrainingConfig(model_type="III", spatial_steps=4, taf_steps=2,
+    train_config = TrainingConfig(model_type="III", spatial_steps=8, taf_steps=4,
                                   sequence_length=3, learning_rate=1e-4, crop_cells=(32, 40))
     train(step, [real], train_config, log=lambda message: None)
     with torch.no_grad():
@@ -211,10 +211,10 @@ def test_model_three_with_image_mode_is_a_one_line_error_before_any_work(tmp_pat
 
 
 def test_image_mode_runs_the_recurrent_stage_k_times_on_first_frames_only(tmp_path,
-                                                                          exported_steps):
+                                                                          exported_step):
     frame = read_video(SHARED_DATA / "vtest.avi", 1.0, 400, 2)
     image = [torch.from_numpy(f[120:376, 440:760].copy())[None] for f in frame]
-    one_iteration, one_iteration_path = exported_steps["II"]
+    one_iteration, one_iteration_path = exported_step("II")
     three_iterations = copy.deepcopy(one_iteration)
     three_iterations.image_mode_iterations = 3
     three_iterations_path = export_step(three_iterations, tmp_path / "k3.onnx",
@@ -269,7 +269,7 @@ def test_a_few_training_steps_lower_the_loss_and_the_export_still_runs(small_foo
     with torch.no_grad():
         before = spatial_loss(step, window, 1, 0, 8, rng).item()
         taf_before = taf_loss(step, window, 1, config.taf_width, 8).item()
-    train_config = TrainingConfig(spatial_steps=4, taf_steps=2, sequence_length=3,
+    train_config = TrainingConfig(spatial_steps=8, taf_steps=4, sequence_length=3,
                                   learning_rate=1e-4, image_mode_iterations=1,
                                   image_mode_share=0, recovery_probability=0,
                                   crop_cells=(32, 40))

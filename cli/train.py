@@ -2,6 +2,7 @@
 TAFs)."""
 
 import json
+import os
 import sys
 import time
 from dataclasses import replace
@@ -55,6 +56,9 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
     """Train Model II's recurrent stage (Image Mode, then Video Mode with long unrolls and
     recovery from corrupted state) and then its TAF block; or Model III's [PAF, TAF] block and
     heatmap branch together, then its TAF block. The backbone and stage 1 stay frozen."""
+    # OpenMP threads that spin while they wait made each training step several times slower
+    # on a busy 2-core machine; set before torch starts them (the environment's value wins).
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     import numpy as np
     import torch
 

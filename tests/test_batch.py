@@ -4,7 +4,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 
 import cv2
 import pytest
@@ -92,9 +91,9 @@ def test_three_clips_and_a_corrupt_file_on_a_local_ray(tmp_path):
     assert all(by_name[f"clip{n}.avi"]["fps"] > 0 for n in range(3))
     written = {name: os.stat(out / name).st_mtime_ns for name in os.listdir(out) if name != "summary.json"}
 
-    started = time.monotonic()
-    result = staf_batch(*args)
-    assert time.monotonic() - started < 20  # no Ray, no model: nothing to do
+    # Nothing is left to do, so the re-run starts no Ray: an address where no cluster runs
+    # would fail it ("cannot start Ray at ...").
+    result = staf_batch(*args, "--address", "127.0.0.1:9")
     assert result.returncode == 1
     assert result.stderr.strip().splitlines()[-1].startswith(
         "0 done, 3 skipped (already done), 1 failed (1 in an earlier run")

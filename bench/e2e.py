@@ -13,6 +13,7 @@ mean milliseconds per frame, so the parts add up to the total, and fps = 1000 / 
 
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -51,15 +52,17 @@ class TimedFrames:
             self.seconds = time.perf_counter() - start
 
 
-def measure(model, video_path, frames, warmup, height):
-    """Mean ms per frame of each part, and fps, for one model over `frames` timed frames."""
+def measure(model, video_path, frames, warmup, height, decoder=None):
+    """Mean ms per frame of each part, and fps, for one model over `frames` timed frames;
+    `decoder`: DecoderOptions other than the defaults."""
     from staf_deploy.formats import make_writer
     from staf_deploy.pipeline import Tracker, TrackOptions
     from staf_deploy.step import network_input_size
     from staf_deploy.video import open_video
 
     source = open_video(video_path)
-    tracker = Tracker(TrackOptions(model=model, provider="cpu", height=height))
+    options = TrackOptions(model=model, provider="cpu", height=height)
+    tracker = Tracker(options if decoder is None else replace(options, decoder=decoder))
     card = tracker.card
     video = TimedFrames(source.frames(max_frames=warmup + frames))
     times = {part: [] for part in PARTS}

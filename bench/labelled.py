@@ -233,6 +233,7 @@ def where_ap_goes(labelled, results):
                 "missed": sum(lo <= s < hi for s in missed_sizes)}
                for lo, hi in zip(bins, bins[1:])]
     return {
+        "limbs_only": limbs_only_figures(labelled, results),
         "joints": [{"joint": name, "labelled": int(visible[j]),
                     "not_found": float(absent[j] / visible[j]) if visible[j] else None,
                     "median_error": float(np.median(errors[j])) if errors[j] else None}
@@ -241,6 +242,24 @@ def where_ap_goes(labelled, results):
         "false_positives": len(unmatched),
         "false_positives_under_6_keypoints": sum(n < 6 for n in fragment_sizes),
         "unmatched_ranked_above_matched": float(ranked_above)}
+
+
+def limbs_only_figures(labelled, results):
+    """Pooled figures with every set scored on the twelve limb joints, COCO-17's own included:
+    against the pooled row, what scoring the head keypoints where a set has COCO-17's costs or
+    gains (the sets that are not COCO-17 are scored on the limbs already)."""
+    from staf_deploy.coco import KEYPOINTS, LIMB_JOINTS
+    from staf_deploy.evaluation import coco
+
+    head = np.array([name not in LIMB_JOINTS for name in KEYPOINTS])
+    annotations = []
+    for annotation in labelled.annotations:
+        keypoints = np.array(annotation["keypoints"], dtype=np.float64).reshape(-1, 3)
+        keypoints[head] = 0
+        annotations.append(annotation | {"keypoints": keypoints.ravel().tolist(),
+                                         "num_keypoints": int((keypoints[:, 2] > 0).sum())})
+    figures = coco.evaluate(labelled.images, annotations, results)
+    return {c: figures[c] for c in COLUMNS}
 
 
 def section(figures, out):
@@ -268,6 +287,9 @@ def section(figures, out):
     lines += [""]
     lines += [table(["person size (sqrt area)", "found", "missed"],
                    [[b["sizes"], b["found"], b["missed"]] for b in findings["people_by_size"]])]
+    limbs = findings["limbs_only"]
+    lines += ["", "Scored on the twelve limb joints only, in every set (COCO-17's head keypoints "
+              "left out too): " + ", ".join(f"{c} {limbs[c]:.1f}" for c in COLUMNS) + "."]
     lines += ["", f"Results matching no labelled person: {findings['false_positives']} "
               f"({findings['false_positives_under_6_keypoints']} of them with under 6 keypoints); "
               f"an unmatched result outscores a matched one in "

@@ -6,8 +6,10 @@ Both track the same 150 frames of vtest.avi with Model I-B at height 368 on the 
 taking turns for `rounds` rounds (so that a change in the machine's load falls on both), as
 `python -m bench e2e` measures a run: mean ms per frame of each stage, and fps.
 
-Found (docs/decoder_speed.json, 2026-12-17): see that file; the decoder is a few per cent of a
-frame and limbs up to half the grid's height add little to it on vtest's 3-8 people.
+Found (docs/decoder_speed.json, 2026-12-17, 2-core Xeon with AMX, quiet machine): the decoder
+takes 0.55-0.56 ms a frame against 0.53-0.60 for OpenPose's rules, of a 102-106 ms frame; the
+whole frame's rate (9.46-9.54 fps against 9.48-9.80) moves with the network step's own spread
+(96.9-100.5 ms), not with the decoder. The default is no slower.
 """
 
 import argparse

@@ -88,19 +88,19 @@ class StafDetector:
     """Every decoded person of one STAF configuration on an image seen as a first frame."""
 
     def __init__(self, name, options, recorded_in=None):
+        from staf_deploy.coco import slots_of
         from staf_deploy.pipeline import Tracker
 
         self.name = name
         self.recorded_in = recorded_in  # the model whose card takes these figures, if any
-        self.tracker = Tracker(options)
-        self.keypoint_names = self.tracker.card.skeleton.keypoints
+        self.tracker = Tracker(replace(options, stills=True))
+        self.slots = slots_of(self.tracker.card.skeleton.keypoints)
 
     def detect(self, image):
         from staf_deploy.coco import to_coco17
 
-        self.tracker.reset()
         detections = self.tracker.track_frame(image).detections
-        return to_coco17(detections.keypoints, self.keypoint_names), detections.scores
+        return to_coco17(detections.keypoints, self.slots), detections.scores
 
 
 def staf_configurations(models):

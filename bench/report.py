@@ -62,6 +62,8 @@ def main(argv):
             report["sections"][name] = entry
         # Saved as each section ends: after a failure, --sections reruns only what is left.
         write_atomically(args.out / "benchmarks.json", json.dumps(report, indent=2) + "\n")
+    # And once more at the end, with the sections kept from before that follow the last run.
+    write_atomically(args.out / "benchmarks.json", json.dumps(report, indent=2) + "\n")
     write_atomically(args.out / "BENCHMARKS.md", markdown(report, args.out))
     print(f"\nwrote {args.out / 'BENCHMARKS.md'}, its plots and benchmarks.json")
 

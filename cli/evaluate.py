@@ -1,7 +1,5 @@
 """staf-eval: PoseTrack AP and MOTA, or COCO keypoint AP, of predictions against ground truth."""
 
-import json
-
 import click
 
 from staf_deploy.atomic import OutputError, write_atomically
@@ -76,9 +74,7 @@ def _coco(gt_path, pred_path, json_path):
     click.echo(format_report(report))
     if json_path:
         try:
-            figures = {name: None if value != value else value  # NaN: no ground truth there
-                       for name, value in report["figures"].items()}
-            write_atomically(json_path, json.dumps(report | {"figures": figures}, indent=2) + "\n")
+            write_atomically(json_path, report_as_json(report) + "\n")
         except OutputError as error:
             raise EvaluationFailed(str(error)) from None
 

@@ -284,7 +284,7 @@ def run(video_path, output, options, *, output_format="json", render=None, start
              f"{frames_done} frames, {statistics.mean(people_per_frame):.1f} people per frame, "
              f"{len(tracks)} tracks")
     strided = ""
-    if options.stride > 1 or auto_stride:
+    if not source.stills and (options.stride > 1 or auto_stride):
         chosen = f" (auto at {source.fps:g} fps)" if auto_stride else ""
         strided = (f"; stride {options.stride}{chosen}: the network ran on {frames_run} of "
                    f"{frames_done} frames")

@@ -122,7 +122,7 @@ def _track_to(video, output, output_format, options, auto_stride):
     from dataclasses import replace
 
     from .atomic import AtomicOutput
-    from .formats import make_writer
+    from .formats import FORMATS, make_writer
     from .pipeline import Tracker, stride_for_fps
     from .video import VideoError, open_video
 
@@ -133,21 +133,24 @@ def _track_to(video, output, output_format, options, auto_stride):
     card = tracker.card
     parent, name = os.path.split(os.path.abspath(output))
     _remove_stale_partials(parent, name)
-    # Whole or not at all, even in a format that is written as it goes (JSON Lines).
-    whole = AtomicOutput(output, directory=output_format == "openpose")
+    # Whole or not at all: every writer is so but one written as it goes (JSON Lines), which
+    # writes to a temporary file here.
+    whole = AtomicOutput(output) if FORMATS[output_format].streamed else None
     frames = 0
     try:
-        with make_writer(output_format, whole.temp_path, source.info(), card.model_info,
-                         card.raw["skeleton"]) as writer:
+        with make_writer(output_format, output if whole is None else whole.temp_path,
+                         source.info(), card.model_info, card.raw["skeleton"]) as writer:
             for result in tracker.track(source.frames()):
                 writer.write(result)
                 frames += 1
             if frames == 0:
                 raise VideoError(f"{video}: no frame could be read")
     except BaseException:
-        whole.discard()
+        if whole is not None:
+            whole.discard()
         raise
-    whole.commit()
+    if whole is not None:
+        whole.commit()
     return frames
 
 

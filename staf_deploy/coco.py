@@ -28,10 +28,10 @@ def slots_of(names):
     return np.array([position.get(n, -1) for n in KEYPOINTS], dtype=np.int64)
 
 
-def to_coco17(keypoints, names):
-    """(N, len(names), 3) keypoints -> (N, 17, 3) in COCO-17 order, zeros where not mapped."""
-    keypoints = np.asarray(keypoints, dtype=np.float64).reshape(len(keypoints), len(names), 3)
-    slots = slots_of(names)
+def to_coco17(keypoints, slots):
+    """(N, K, 3) keypoints -> (N, 17, 3) in COCO-17 order, zeros where not mapped; `slots` is
+    slots_of(the K keypoint names)."""
+    keypoints = np.asarray(keypoints, dtype=np.float64).reshape(len(keypoints), -1, 3)
     out = np.zeros((len(keypoints), len(KEYPOINTS), 3))
     out[:, slots >= 0] = keypoints[:, slots[slots >= 0]]
     return out

@@ -337,8 +337,9 @@ class CocoWriter(_TextFileWriter):
     also gives the image's file_name, which staf-eval --coco matches by."""
 
     def __init__(self, path, video_info, model_info, skeleton):
-        self._names = skeleton["keypoints"]
-        self._frame_names = video_info.get("frame_names")
+        self._slots = coco.slots_of(skeleton["keypoints"])
+        names = video_info.get("frame_names")
+        self._images = None if names is None else [_coco_image(n, i) for i, n in enumerate(names)]
         super().__init__(path)
 
     def _start(self):
@@ -346,16 +347,12 @@ class CocoWriter(_TextFileWriter):
         self._file.write("[")
 
     def _write(self, frame_result):
-        image = {"image_id": int(frame_result.index)}
-        if self._frame_names is not None:
-            name = self._frame_names[frame_result.index]
-            stem = os.path.splitext(name)[0]
-            image = {"image_id": int(stem) if stem.isdigit() else int(frame_result.index),
-                     "file_name": name}
+        image = {"image_id": int(frame_result.index)} if self._images is None else \
+            self._images[frame_result.index]
         detections = frame_result.detections
         # A frame the network did not run on (--stride) has its interpolated people for these.
         interpolated = {} if frame_result.network_ran else {"interpolated": True}
-        for keypoints, score in zip(coco.to_coco17(detections.keypoints, self._names),
+        for keypoints, score in zip(coco.to_coco17(detections.keypoints, self._slots),
                                     detections.scores):
             keypoints = [round(float(v), 2) for v in keypoints.ravel()]
             self._write_element(image | {"category_id": 1, "keypoints": keypoints,
@@ -364,6 +361,12 @@ class CocoWriter(_TextFileWriter):
     def _finish(self):
         self._file.write("\n]\n")
         super()._finish()
+
+
+def _coco_image(name, index):
+    """An image's id, its file name's number where the name is one, and its file name."""
+    stem = os.path.splitext(name)[0]
+    return {"image_id": int(stem) if stem.isdigit() else index, "file_name": name}
 
 
 FORMATS = {"json": JsonWriter, "posetrack18": PoseTrack18Writer, "openpose": OpenPoseWriter,

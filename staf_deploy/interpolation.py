@@ -14,20 +14,19 @@ def interpolated_frame(before, after, index, time):
     A person of `before` whose id `after` also has gets each keypoint found on both sides,
     linear in time between the two (confidence too); a keypoint found on one side only is
     left out, and so is a person with no keypoint found on both sides. A person on one side
-    only is not written. `before` is None where no processed frame came before: no one.
+    only is not written.
     """
+    span = after.time - before.time
+    # Where the times do not move on (frames given without them), frame numbers stand in.
+    weight = (time - before.time) / span if span > 0 else \
+        (index - before.index) / (after.index - before.index)
+    later = {person.id: person for person in after.people}
     people = []
-    if before is not None:
-        span = after.time - before.time
-        # Where the times do not move on (frames given without them), frame numbers stand in.
-        weight = (time - before.time) / span if span > 0 else \
-            (index - before.index) / (after.index - before.index)
-        later = {person.id: person for person in after.people}
-        for person in before.people:
-            if person.id in later:
-                found = _between(person, later[person.id], weight)
-                if found is not None:
-                    people.append(found)
+    for person in before.people:
+        if person.id in later:
+            found = _between(person, later[person.id], weight)
+            if found is not None:
+                people.append(found)
     keypoints = np.stack([person.keypoints for person in people]) if people else \
         np.zeros((0, *after.detections.keypoints.shape[1:]), np.float32)
     scores = np.array([person.score for person in people], np.float32)

@@ -90,9 +90,10 @@ class Tracker:
         self.card = self.network.card
         self.decoder = Decoder.from_card(self.card, options.decoder)
         self.poses = PoseTracker.from_card(self.card, options.tracker)
+        # Stills carry nothing from one image to the next: no looks to re-identify by, no shots.
         self.appearance_parts = part_keypoints(self.card.skeleton) \
-            if options.reidentify_by_appearance else None
-        self.shots = ShotChangeDetector() if options.detect_shots else None
+            if options.reidentify_by_appearance and not options.stills else None
+        self.shots = ShotChangeDetector() if options.detect_shots and not options.stills else None
         self.shot_changes = 0
         self._clock = None
         self._first_of_shot = True
@@ -163,7 +164,7 @@ class Tracker:
         return self._track(frame, index, time, self._starts_shot(frame))
 
     def _starts_shot(self, frame):
-        return not self.options.stills and self.shots is not None and self.shots.update(frame)
+        return self.shots is not None and self.shots.update(frame)
 
     def _track(self, frame, index, time, starts_shot):
         if self.options.stills:

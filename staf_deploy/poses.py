@@ -161,6 +161,11 @@ class DecoderOptions:
     transitivity_alpha: float = 1.0
     transitivity_radius: float = 2.0
 
+    def __post_init__(self):
+        if self.person_score not in ("keypoints", "openpose"):
+            raise ValueError(f"person_score {self.person_score!r}: expected 'keypoints' or "
+                             "'openpose'")
+
     @classmethod
     def openpose(cls):
         """OpenPose's person score, with limbs of up to 0.35 of the grid's height."""

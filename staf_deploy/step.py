@@ -121,7 +121,9 @@ class NetworkStep:
     """Runs one STAF step graph frame by frame at one or several input heights.
 
     Several heights are the paper's multi-scale inference: each scale keeps its own recurrent
-    state, and its fields are resized to the first scale's grid and averaged.
+    state, and its fields are resized to the first scale's grid and averaged. With flip, every
+    height also runs on the mirror image, with its own state, and its fields, mirrored back
+    (Mirror), are averaged in too.
     """
 
     def __init__(self, model_path, provider="auto", precision="auto", height=None,
@@ -147,7 +149,11 @@ class NetworkStep:
         self.states = [None] * len(self.runs)
 
     def __call__(self, frame_bgr):
-        runs = [self._run_scale(i, frame_bgr, height, mirrored)
+        inputs = {}  # a height's network input, shared by its plain and its mirrored run
+        for height, _ in self.runs:
+            if height not in inputs:
+                inputs[height] = network_image(frame_bgr, height, self.stride)
+        runs = [self._run_scale(i, frame_bgr.shape, inputs[height], height, mirrored)
                 for i, (height, mirrored) in enumerate(self.runs)]
         (fields, scale, valid), rest = runs[0], runs[1:]
         if rest:
@@ -155,14 +161,16 @@ class NetworkStep:
             for other, _, other_valid in rest:
                 for total, field in zip(fields, other):
                     field = field[:, :other_valid[0], :other_valid[1]]
-                    total += resize_channels(field, valid)
+                    # A mirrored run's fields are on its own height's grid already.
+                    total += field if field.shape[1:] == tuple(valid) else \
+                        resize_channels(field, valid)
             fields = [f / len(runs) for f in fields]
         return Fields(*fields, grid_to_source=self.stride / scale)
 
-    def _run_scale(self, index, frame_bgr, height, mirrored):
+    def _run_scale(self, index, frame_shape, network_input, height, mirrored):
         import onnxruntime as ort
 
-        image, scale, (h, w) = network_image(frame_bgr, height, self.stride)
+        image, scale, (h, w) = network_input
         if mirrored:
             # The whole padded input is mirrored, so that grid column j mirrors to W - 1 - j.
             image = np.ascontiguousarray(image[:, :, ::-1])
@@ -171,7 +179,7 @@ class NetworkStep:
         state = self.states[index]
         first = state is None or state[0].shape()[-2:] != list(grid)
         if first and index == 0 and h < height:
-            warnings.warn(f"a {frame_bgr.shape[1]}x{frame_bgr.shape[0]} frame is wider than "
+            warnings.warn(f"a {frame_shape[1]}x{frame_shape[0]} frame is wider than "
                           f"{MAX_INPUT_ASPECT}:1: the network input is {h}x{w}, not {height} "
                           f"high, to cost no more than a {height}x{MAX_INPUT_ASPECT * height} one")
         if first:
@@ -252,9 +260,10 @@ def _mirrored_vector_channels(pairs, channels, mirrored, count):
     """For each of `count` vector-field channels, the mirror image's channel it comes from and
     its sign. Pair i = (a, b) has its x, y in channels[i]; its partner is the pair (a', b') of
     the mirrored keypoints (x negated), or (b', a') (y negated)."""
+    pairs = np.asarray(pairs).reshape(-1, 2)
     source, sign = np.arange(count), np.ones(count, dtype=np.float32)
-    where = {(int(a), int(b)): i for i, (a, b) in enumerate(np.asarray(pairs).reshape(-1, 2))}
-    for i, (a, b) in enumerate(np.asarray(pairs).reshape(-1, 2)):
+    where = {(int(a), int(b)): i for i, (a, b) in enumerate(pairs)}
+    for i, (a, b) in enumerate(pairs):
         a, b = mirrored[a], mirrored[b]
         partner, signs = (where[(a, b)], (-1.0, 1.0)) if (a, b) in where else \
             (where[(b, a)], (1.0, -1.0)) if (b, a) in where else (i, (-1.0, 1.0))

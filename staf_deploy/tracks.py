@@ -15,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from staf_deploy.appearance import similarity
-from staf_deploy.kernels import score_pose_links, score_segments
+from staf_deploy.kernels import score_pose_links
 
 
 @dataclass(frozen=True)

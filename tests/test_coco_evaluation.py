@@ -149,3 +149,24 @@ def test_no_ground_truth_in_a_size_range_is_nan_not_zero(tmp_path):
     figures = coco.evaluate(images, annotations, [_result(person)])
     assert figures["AP_medium"] == pytest.approx(100.0)  # 32^2 to 96^2 px is COCO's "medium"
     assert math.isnan(figures["AP_large"])
+
+
+def test_a_labelled_person_inside_an_ignore_region_is_not_a_miss(tmp_path):
+    person, hidden = _person17(), _person17(250.0, 150.0)
+    region = {"ignore_regions_x": [[240, 360, 360, 240]], "ignore_regions_y": [[140, 140, 360, 360]]}
+    images, annotations, _ = _write_gt(tmp_path, coco_format.KEYPOINTS, [person, hidden],
+                                       area=10000.0, image_extra=region)
+    assert [a["num_keypoints"] for a in annotations] == [17, 0]  # pycocotools ignores the 0
+    figures = coco.evaluate(images, annotations, [_result(person)])
+    assert figures["AP"] == pytest.approx(100.0) and figures["AR"] == pytest.approx(100.0)
+
+
+def test_results_named_by_file_find_their_image_by_path_then_by_unique_name():
+    images = [{"id": 1, "file_name": "images/a/000000.jpg"},
+              {"id": 2, "file_name": "images/b/000000.jpg"},
+              {"id": 3, "file_name": "images/b/000001.jpg"}]
+    named = coco.with_image_ids(images, [{"file_name": "images/b/000000.jpg"},
+                                         {"file_name": "elsewhere/000001.jpg"}, {"image_id": 1}])
+    assert [r["image_id"] for r in named] == [2, 3, 1]
+    with pytest.raises(coco.CocoEvaluationError, match="matches 2 ground-truth images"):
+        coco.with_image_ids(images, [{"file_name": "000000.jpg"}])

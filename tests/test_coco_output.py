@@ -98,7 +98,7 @@ def test_render_needs_a_video(coco_images, tmp_path):
     assert result.exit_code == 2 and "needs a video" in result.output
 
 
-def test_staf_eval_coco_errors_are_one_line(tmp_path):
+def test_staf_eval_coco_errors_are_one_line(coco_images, tmp_path):
     gt = str(COCO_LABELS / "test_coco.json")
     unknown = tmp_path / "unknown.json"
     unknown.write_text(json.dumps([{"file_name": "nowhere.jpg", "score": 1.0,

@@ -16,7 +16,11 @@ def test_nms_keeps_no_overlapping_pair_and_drops_only_covered_boxes():
     corners = random.uniform(0, 100, (200, 2))
     boxes = np.concatenate([corners, corners + random.uniform(5, 40, (200, 2))], axis=1)
     scores = random.uniform(0, 1, 200)
+    # IoU by hand: two 2 x 2 boxes overlapping in a 1 x 1 square, and a box with itself.
+    np.testing.assert_allclose(box_iou(np.array([0, 0, 2, 2.]),
+                                       np.array([[1, 1, 3, 3.], [0, 0, 2, 2.]])), [1 / 7, 1])
     kept = non_max_suppression(boxes, scores, iou_threshold=0.5, max_detections=1000)
+    assert 0 < len(kept) < 200
     assert np.all(np.diff(scores[kept]) <= 0)
     for a, b in combinations(kept, 2):
         assert box_iou(boxes[a], boxes[b][None])[0] <= 0.5

@@ -2,6 +2,7 @@
 plays back exact fields: coordinates through the padding, shot-change wiring, identities."""
 
 import os
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -10,7 +11,10 @@ import pytest
 import oracle_sequences as oracle
 import synthetic_footage as synthetic
 from conftest import SHARED_DATA
+from staf_deploy.card import Skeleton
 from staf_deploy.pipeline import TrackOptions, Tracker
+from staf_deploy.skeletons import taf_links
+from staf_deploy.step import Mirror
 from tiny_step import make_step_graph
 
 CAM01, CAM02 = SHARED_DATA / "cam01.mp4", SHARED_DATA / "cam02.mp4"
@@ -133,29 +137,23 @@ def test_a_cut_resets_the_state_and_keeps_or_drops_the_tracklets(one_walker, kee
 def test_flip_mirrors_the_fields_of_the_mirror_image_back_exactly():
     """Mirror maps the exact fields of mirrored poses (x -> W-1-x, left and right swapped) onto
     the exact fields of the poses themselves: heatmaps, PAFs and TAFs of topology B."""
-    from types import SimpleNamespace
-
-    from oracle_sequences import GRID_HW, SKELETON, Walker, oracle_fields, sequence_poses
-    from staf_deploy.card import Skeleton
-    from staf_deploy.skeletons import taf_links
-    from staf_deploy.step import Mirror
-
-    poses = sequence_poses([Walker(x=20, feet_y=40, height=18, vx=1.0),
-                            Walker(x=55, feet_y=38, height=14, vx=-0.5, gait=0.6)], 3)
+    poses = oracle.sequence_poses([oracle.Walker(x=20, feet_y=40, height=18, vx=1.0),
+                                   oracle.Walker(x=55, feet_y=38, height=14, vx=-0.5, gait=0.6)],
+                                  3)
     previous, now = poses[1], poses[2]
-    names = SKELETON["keypoints"]
+    names = oracle.SKELETON["keypoints"]
     swap = [names.index(n.replace("left", "@").replace("right", "left").replace("@", "right"))
             for n in names]
 
     def mirrored(pose):
         pose = pose[:, swap].copy()
-        pose[..., 0] = np.where(pose[..., 2] > 0, GRID_HW[1] - 1 - pose[..., 0], 0)
+        pose[..., 0] = np.where(pose[..., 2] > 0, oracle.GRID_HW[1] - 1 - pose[..., 0], 0)
         return pose
 
-    links = taf_links(SKELETON, "B")
-    fields = oracle_fields(now, previous, links)
-    fields_of_mirror = oracle_fields(mirrored(now), mirrored(previous), links)
-    card = SimpleNamespace(skeleton=Skeleton.from_dict(SKELETON), taf_links=links,
+    links = taf_links(oracle.SKELETON, "B")
+    fields = oracle.oracle_fields(now, previous, links)
+    fields_of_mirror = oracle.oracle_fields(mirrored(now), mirrored(previous), links)
+    card = SimpleNamespace(skeleton=Skeleton.from_dict(oracle.SKELETON), taf_links=links,
                            outputs={"heatmaps": [1, fields[0].shape[0]],
                                     "pafs": [1, fields[1].shape[0]],
                                     "tafs": [1, fields[2].shape[0]]})

@@ -19,7 +19,8 @@ import os
 
 import numpy as np
 
-from ..coco import KEYPOINTS, LIMB_JOINTS, keypoint_name, to_coco17
+from ..coco import KEYPOINTS, LIMB_JOINTS, keypoint_name, slots_of, to_coco17
+from .matching import inside_any
 
 # pycocotools' per-keypoint OKS constants, in COCO-17 order.
 OKS_SIGMAS = np.array([.26, .25, .25, .35, .35, .79, .79, .72, .72, .62, .62, 1.07, 1.07, .87,
@@ -58,10 +59,15 @@ def read_ground_truth(path):
     names = people[0]["keypoints"]
     scored = scored_joints(names)
     unscored = np.array([n not in scored for n in KEYPOINTS])
+    slots = slots_of(names)
+    images = [{key: image[key] for key in ("id", "file_name", "width", "height")}
+              | {"ignore_regions": _ignore_regions(image)} for image in data["images"]]
+    regions = {image["id"]: image["ignore_regions"] for image in images}
     annotations = []
     for number, annotation in enumerate(data["annotations"]):
-        keypoints = to_coco17([annotation["keypoints"]], names)[0]
+        keypoints = to_coco17([annotation["keypoints"]], slots)[0]
         keypoints[unscored] = 0
+        drop_ignored(keypoints[None], regions.get(annotation["image_id"], []))
         keypoints[keypoints[:, 2] <= 0] = 0
         keypoints[keypoints[:, 2] > 0, 2] = 2
         x, y, w, h = annotation.get("bbox") or _box_of(keypoints)
@@ -71,8 +77,6 @@ def read_ground_truth(path):
             "keypoints": keypoints.ravel().tolist(), "bbox": [x, y, w, h], "area": float(area),
             "num_keypoints": int((keypoints[:, 2] > 0).sum()),
             "iscrowd": int(bool(annotation.get("iscrowd", 0)))})
-    images = [{key: image[key] for key in ("id", "file_name", "width", "height")}
-              | {"ignore_regions": _ignore_regions(image)} for image in data["images"]]
     return images, annotations, scored
 
 
@@ -90,16 +94,11 @@ def _ignore_regions(image):
 
 
 def drop_ignored(keypoints, regions):
-    """Zero the (N, 17, 3) predicted keypoints that fall inside any ignore polygon; returns
-    which people keep at least one keypoint."""
-    import cv2
-
-    for polygon in regions:
-        for person in keypoints:
-            for keypoint in person:
-                if keypoint[2] > 0 and cv2.pointPolygonTest(
-                        polygon, (float(keypoint[0]), float(keypoint[1])), False) >= 0:
-                    keypoint[:] = 0
+    """Zero the (N, 17, 3) keypoints that lie inside any ignore polygon (the even-odd rule of
+    the PoseTrack matcher); returns which people keep at least one keypoint."""
+    if regions:
+        inside = inside_any(keypoints[..., :2].reshape(-1, 2), regions)
+        keypoints[inside.reshape(keypoints.shape[:2]) & (keypoints[..., 2] > 0)] = 0
     return (keypoints[:, :, 2] > 0).any(axis=1)
 
 
@@ -122,24 +121,29 @@ def read_results(path):
 
 def with_image_ids(images, results):
     """Results that name their image by file name (as staf-track --format coco does for
-    images) get the ground truth's id of the image with that file name."""
-    ids = {os.path.basename(image["file_name"]): image["id"] for image in images}
+    images) get the ground truth's id of the image with that file name, or with that base
+    name where only one image has it."""
+    by_path = {image["file_name"]: image["id"] for image in images}
+    by_name = {}
+    for image in images:
+        by_name.setdefault(os.path.basename(image["file_name"]), []).append(image["id"])
     named = []
     for result in results:
         if "file_name" in result:
-            name = os.path.basename(result["file_name"])
-            if name not in ids:
-                raise CocoEvaluationError(f"a result names image {name}, which the ground "
-                                          "truth does not have")
-            result = result | {"image_id": ids[name]}
+            name = result["file_name"]
+            ids = [by_path[name]] if name in by_path else by_name.get(os.path.basename(name), [])
+            if len(ids) != 1:
+                raise CocoEvaluationError(
+                    f"a result names image {name}, which " + ("the ground truth does not have"
+                    if not ids else f"matches {len(ids)} ground-truth images by name"))
+            result = result | {"image_id": ids[0]}
         named.append(result)
     return named
 
 
 def evaluate(images, annotations, results):
     """pycocotools' ten keypoint figures (as percentages) for COCO-17 `results`, each a dict
-    with image_id, keypoints (51 numbers), score; and the matched OKS per ground-truth person
-    at the best-scoring matching (for diagnostics)."""
+    with image_id (or file_name), keypoints (51 numbers), score."""
     try:
         from pycocotools.coco import COCO
         from pycocotools.cocoeval import COCOeval

@@ -143,7 +143,7 @@ def _head_size_from_box(box):
 def _outside_ignore_regions(people, regions):
     kept = []
     for person in people:
-        inside = _inside_any(person.joints, regions)
+        inside = inside_any(person.joints, regions)
         if inside.any():
             joints, scores = person.joints.copy(), person.scores.copy()
             joints[inside], scores[inside] = np.nan, np.nan
@@ -153,7 +153,7 @@ def _outside_ignore_regions(people, regions):
     return kept
 
 
-def _inside_any(points, polygons):
+def inside_any(points, polygons):
     """Even-odd rule; NaN points are never inside."""
     inside = np.zeros(len(points), bool)
     x, y = points[:, :1], points[:, 1:]

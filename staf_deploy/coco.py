@@ -31,7 +31,9 @@ def slots_of(names):
 def to_coco17(keypoints, slots):
     """(N, K, 3) keypoints -> (N, 17, 3) in COCO-17 order, zeros where not mapped; `slots` is
     slots_of(the K keypoint names)."""
-    keypoints = np.asarray(keypoints, dtype=np.float64).reshape(len(keypoints), -1, 3)
     out = np.zeros((len(keypoints), len(KEYPOINTS), 3))
+    if len(keypoints) == 0:  # a frame without people
+        return out
+    keypoints = np.asarray(keypoints, dtype=np.float64).reshape(len(keypoints), -1, 3)
     out[:, slots >= 0] = keypoints[:, slots[slots >= 0]]
     return out

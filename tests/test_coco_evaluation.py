@@ -170,3 +170,11 @@ def test_results_named_by_file_find_their_image_by_path_then_by_unique_name():
     assert [r["image_id"] for r in named] == [2, 3, 1]
     with pytest.raises(coco.CocoEvaluationError, match="matches 2 ground-truth images"):
         coco.with_image_ids(images, [{"file_name": "000000.jpg"}])
+
+
+def test_a_frame_without_people_maps_to_no_coco_keypoints():
+    slots = coco_format.slots_of(AIC_NAMES)
+    assert coco_format.to_coco17(np.zeros((0, len(AIC_NAMES), 3), np.float32), slots).shape == \
+        (0, 17, 3)
+    two = coco_format.to_coco17(np.ones((2, len(AIC_NAMES), 3)), slots)
+    assert two.shape == (2, 17, 3) and (two[:, slots >= 0] == 1).all() and (two[:, :5] == 0).all()

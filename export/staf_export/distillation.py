@@ -1,0 +1,180 @@
+"""Model I trained toward its own test-time augmentation: one pass that gives what `--flip` (and
+`--multi-scale`) give in two (or six).
+
+The teacher is a Model I step graph run as `staf-track` runs it (`NetworkStep`: fp32 on the
+CPU provider, with flip and optionally multi-scale averaging). The student starts from the same
+weights. Frames come from the training videos and stills, resized to the student's input height
+as the runtime resizes them. Each frame's backbone features are computed once, and only the six
+CPM stages train (the backbone and each branch's first depthwise filters over the features stay
+as they were), so a step runs no backbone. The loss is the L2 of every stage's heatmaps and
+PAFs against the teacher's final fields (OpenPose's intermediate supervision), over whole
+frames: on a crop, the stages would see zero padding where the teacher saw more of the frame
+(with the pretrained weights, a 32 x 40 cell crop's loss is several times a whole frame's). Model I's TAF block is the PAF warm start with a zero residual, so its TAFs follow
+the new PAFs as they are.
+"""
+
+import time
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from staf_deploy.step import NetworkStep, network_image
+from .network import STRIDE
+from .training import TRAINING_STILLS, find_file, freeze_all_but, optimise, resample_fields
+
+FOOTAGE = ("intel__one-by-one-person-detection_indoor.mp4", "mmaction2__demo_armwrestling.mp4",
+           "mmaction2__demo_skeleton_two_people_indoor.mp4",
+           "mmaction2__test_video_structuralize_basketball.mp4",
+           "mmhuman3d__single_person_demo_basketball.mp4", "mmskeleton__ta_chi_single.mp4",
+           "phalp__vid_indoor_track_single.mp4", "sam2__juggle_park_single.mp4",
+           "sports2d__demo3_runner_single.mp4", "sports2d__demo4_indoor_walk.mp4")
+DISTILLATION_VIDEOS = ("vtest.avi", "cam01.mp4") + FOOTAGE
+DISTILLATION_HELD_OUT = ("cam02.mp4",)
+
+
+@dataclass
+class DistillationConfig:
+    seed: int = 0
+    flip: bool = True  # the teacher averages each frame with its mirror image
+    multi_scale: bool = False  # ... and over heights 2x, 1x and 0.5x the student's
+    height: int = 368  # the student's (and the runtime's default) input height
+    frames_per_video: int = 25  # evenly spaced over each video
+    steps: int = 1200
+    # Adam's, halved at 50 % and 80 % of the steps. 1e-4 made the first steps' loss several
+    # times the pretrained one; 1e-5 and 3e-5 both more than halved it in 20 steps.
+    learning_rate: float = 2e-5
+    betas: tuple = (0.9, 0.999)
+    weight_decay: float = 0.0
+    batch: int = 2  # whole frames a step
+
+    def labelling(self):
+        """What decides the labels (a cache of them is valid for these)."""
+        keys = ("flip", "multi_scale", "height", "frames_per_video")
+        return {**{key: getattr(self, key) for key in keys},
+                "videos": list(DISTILLATION_VIDEOS), "stills": [s[0] for s in TRAINING_STILLS],
+                "held_out": list(DISTILLATION_HELD_OUT)}
+
+    def describe(self):
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
+@dataclass
+class Labels:
+    """Per frame: the student's backbone features and the teacher's PAFs and heatmaps
+    concatenated (in that order), both on the student's grid, float16."""
+    features: list
+    targets: list
+
+    def __len__(self):
+        return len(self.features)
+
+
+def evenly_spaced_frames(path, count):
+    capture = cv2.VideoCapture(str(path))
+    total = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+    wanted = set(np.linspace(0, max(total - 1, 0), count).round().astype(int).tolist())
+    frames, index = [], 0
+    while len(frames) < len(wanted):
+        ok, frame = capture.read()
+        if not ok:
+            break
+        if index in wanted:
+            frames.append(frame)
+        index += 1
+    return frames
+
+
+def distillation_frames(folders, config, videos=DISTILLATION_VIDEOS, stills=TRAINING_STILLS):
+    frames = []
+    for name in videos:
+        frames += evenly_spaced_frames(find_file(folders, name), config.frames_per_video)
+    frames += [cv2.imread(str(find_file(folders, name))) for name, _ in stills]
+    return frames
+
+
+class Teacher:
+    """The teacher's fields and the student's features for one frame, on the student's grid."""
+
+    def __init__(self, teacher_graph, student, config):
+        self.network = NetworkStep(teacher_graph, provider="cpu", precision="fp32",
+                                   height=config.height, multi_scale=config.multi_scale,
+                                   flip=config.flip)
+        self.student, self.height = student, config.height
+
+    @torch.no_grad()
+    def __call__(self, frame_bgr):
+        image, _, _ = network_image(frame_bgr, self.height, STRIDE)
+        features = self.student.backbone(
+            torch.from_numpy(image).permute(0, 3, 1, 2).float().contiguous())[0]
+        self.network.reset()
+        fields = self.network(image[0])
+        target = np.concatenate([fields.pafs, fields.heatmaps])
+        grid = tuple(features.shape[1:])
+        if target.shape[1:] != grid:
+            target = resample_fields(np.ascontiguousarray(target), grid)
+        return features.numpy().astype(np.float16), target.astype(np.float16)
+
+
+def label(frames, teacher, log=print):
+    labels, started = Labels([], []), time.perf_counter()
+    for number, frame in enumerate(frames, start=1):
+        features, target = teacher(frame)
+        labels.features.append(features)
+        labels.targets.append(target)
+        if number % 50 == 0 or number == len(frames):
+            log(f"labelled {number}/{len(frames)} frames ({time.perf_counter() - started:.0f} s)")
+    return labels
+
+
+def stage_losses(step, features, targets):
+    """Sum over the six stages of the L2 of their PAFs and heatmaps against the targets."""
+    pafs_target, heatmaps_target = targets[:, :step.paf_channels], targets[:, step.paf_channels:]
+    loss, stage_input = 0.0, features
+    for stage in step.stages:
+        pafs, heatmaps = stage.paf(stage_input), stage.heatmap(stage_input)
+        loss = loss + F.mse_loss(pafs.float(), pafs_target) + \
+            F.mse_loss(heatmaps.float(), heatmaps_target)
+        stage_input = torch.cat([pafs, heatmaps, features], dim=1)
+    return loss
+
+
+def frame_loss(step, labels, index):
+    as_tensor = lambda array: torch.from_numpy(array[None].astype(np.float32))
+    return stage_losses(step, as_tensor(labels.features[index]), as_tensor(labels.targets[index]))
+
+
+def bf16_autocast():
+    """bfloat16 autocast where the CPU computes it natively (AVX512-BF16 or AMX): about 1.5x
+    faster steps here; plain float32 elsewhere, where emulated bfloat16 would be slower."""
+    native = torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
+    return torch.autocast("cpu", dtype=torch.bfloat16, enabled=native)
+
+
+def held_out_loss(step, labels):
+    with torch.no_grad(), bf16_autocast():
+        losses = [frame_loss(step, labels, index).item() for index in range(len(labels))]
+    return round(float(np.mean(losses)), 6)
+
+
+def distil(step, labels, config, log=print, held_out=None):
+    """Train Model I's six stages toward the labels; the loss history (with held-out losses)."""
+    if step.model_type != "I":
+        raise ValueError(f"distillation trains Model I, not Model {step.model_type}")
+    torch.set_flush_denormal(True)
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    evaluate = (lambda: held_out_loss(step, held_out)) if held_out else None
+
+    def loss_of_step(_):
+        with bf16_autocast():
+            return sum(frame_loss(step, labels, index)
+                       for index in rng.integers(len(labels), size=config.batch)) / config.batch
+
+    step.train()
+    history = optimise(freeze_all_but(step, list(step.stages)), config.steps, loss_of_step,
+                       config, log, "six stages", evaluate)
+    step.eval()
+    return history

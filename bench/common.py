@@ -113,6 +113,8 @@ def network_frames(height, width, count):
     while len(frames) < count:
         ok, frame = capture.read()
         if not ok:
+            if not frames:
+                raise RuntimeError(f"{SAMPLE}: no frame could be read")
             capture.set(cv2.CAP_PROP_POS_FRAMES, 0)
             continue
         frames.append(cv2.resize(frame, (width, height)))
@@ -149,6 +151,7 @@ def read_card(path):
 def record(path, key, figures):
     """Store `figures` in the model card of the ONNX file at `path`, under measured[key]."""
     import onnx
+    from staf_deploy.atomic import AtomicOutput
     from staf_deploy.card import CARD_KEY
 
     model = onnx.load(str(path))
@@ -156,9 +159,8 @@ def record(path, key, figures):
     card = json.loads(entry.value)
     card.setdefault("measured", {})[key] = figures
     entry.value = json.dumps(card)
-    temporary = path.with_name(path.name + ".partial")
-    onnx.save(model, str(temporary))
-    temporary.replace(path)
+    with AtomicOutput(path) as temporary:
+        onnx.save(model, temporary)
 
 
 def record_engine_rows(path, rows, details=None):
@@ -185,9 +187,11 @@ def kept_frames(chosen, step=1):
             yield index, time_, frame
 
 
+@functools.cache
 def pseudo_ground_truth(chosen, model=GT_MODEL):
     """([FrameResult], card): `model` tracked by STAF on the CPU provider in fp32 at the full
-    frame rate and the clip's larger input height."""
+    frame rate and the clip's larger input height; computed once per run of bench (sections
+    only read it)."""
     from staf_deploy.pipeline import Tracker, TrackOptions
 
     tracker = Tracker(TrackOptions(model=model, provider="cpu", precision="fp32",

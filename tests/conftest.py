@@ -24,6 +24,7 @@ SHARED_DATA = REPO.parent / "shared" / "data"
 REFERENCE = REPO.parent / "shared" / "reference"
 PAF_WEIGHTS = SHARED_DATA / "tfpose_mobilenet_thin_graph_opt.pb"
 SAMPLE = REPO / "samples" / "vtest-walkers.mp4"
+FRAME_HW = (364, 650)  # padded to 368 x 656 at height 364: the oracle's 46 x 82 grid
 # The step graph exported once per session for each model type, each topology once among them
 # (every model type and topology is checked without an export in test_network.py).
 EXPORTED_TOPOLOGY = {"I": "A", "II": "B", "III": "C"}
@@ -35,6 +36,15 @@ def no_staf_variables(monkeypatch):
     that needs one sets it."""
     for name in [name for name in os.environ if name.startswith("STAF_")]:
         monkeypatch.delenv(name)
+
+
+def frames_from(path, count):
+    """The first `count` frames of a clip at FRAME_HW."""
+    import cv2
+    import synthetic_footage as synthetic
+
+    return [cv2.resize(frame, FRAME_HW[::-1], interpolation=cv2.INTER_AREA)
+            for frame in synthetic.read_frames(path, count)]
 
 
 def run(*args):

@@ -4,13 +4,12 @@ plays back exact fields: coordinates through the padding, shot-change wiring, id
 import os
 from types import SimpleNamespace
 
-import cv2
 import numpy as np
 import pytest
 
 import oracle_sequences as oracle
 import synthetic_footage as synthetic
-from conftest import SHARED_DATA
+from conftest import FRAME_HW, SHARED_DATA, frames_from
 from staf_deploy.card import Skeleton
 from staf_deploy.pipeline import TrackOptions, Tracker
 from staf_deploy.skeletons import taf_links
@@ -19,7 +18,6 @@ from tiny_step import make_step_graph
 
 CAM01, CAM02 = SHARED_DATA / "cam01.mp4", SHARED_DATA / "cam02.mp4"
 needs_data = pytest.mark.skipif(not os.path.exists(CAM01), reason="shared sample videos not present")
-FRAME_HW = (364, 650)  # padded to 368 x 656 at height 364: the oracle's 46 x 82 grid
 
 
 def walker_poses(num_frames):
@@ -30,11 +28,6 @@ def walker_poses(num_frames):
 def one_walker(tmp_path_factory):
     poses = walker_poses(24)
     return poses, make_step_graph(tmp_path_factory.mktemp("graph") / "walker.onnx", poses)
-
-
-def frames_from(path, count):
-    return [cv2.resize(frame, FRAME_HW[::-1], interpolation=cv2.INTER_AREA)
-            for frame in synthetic.read_frames(path, count)]
 
 
 def test_keypoints_come_back_in_source_pixels_through_the_padding(one_walker):

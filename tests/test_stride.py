@@ -12,11 +12,10 @@ from click.testing import CliRunner
 
 import oracle_sequences as oracle
 import synthetic_footage as synthetic
-from conftest import SHARED_DATA
+from conftest import FRAME_HW, SHARED_DATA, frames_from
 from staf_cli.batch import main as staf_batch
 from staf_cli.track import main as staf_track
 from staf_deploy.pipeline import TrackOptions, Tracker, stride_for_fps
-from test_pipeline import FRAME_HW, frames_from
 from tiny_step import make_step_graph
 
 FRAMES = 11

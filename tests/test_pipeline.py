@@ -127,9 +127,11 @@ def test_a_cut_resets_the_state_and_keeps_or_drops_the_tracklets(one_walker, kee
     assert len(tracker.poses.tracks) == (2 if keep else 1)
 
 
-def test_flip_mirrors_the_fields_of_the_mirror_image_back_exactly():
+@pytest.mark.parametrize("topology", ["A", "B", "C"])
+def test_flip_mirrors_the_fields_of_the_mirror_image_back_exactly(topology):
     """Mirror maps the exact fields of mirrored poses (x -> W-1-x, left and right swapped) onto
-    the exact fields of the poses themselves: heatmaps, PAFs and TAFs of topology B."""
+    the exact fields of the poses themselves: heatmaps, PAFs and TAFs of every topology
+    (A: keypoint links, B: limbs both ways, C: both)."""
     poses = oracle.sequence_poses([oracle.Walker(x=20, feet_y=40, height=18, vx=1.0),
                                    oracle.Walker(x=55, feet_y=38, height=14, vx=-0.5, gait=0.6)],
                                   3)
@@ -143,7 +145,7 @@ def test_flip_mirrors_the_fields_of_the_mirror_image_back_exactly():
         pose[..., 0] = np.where(pose[..., 2] > 0, oracle.GRID_HW[1] - 1 - pose[..., 0], 0)
         return pose
 
-    links = taf_links(oracle.SKELETON, "B")
+    links = taf_links(oracle.SKELETON, topology)
     fields = oracle.oracle_fields(now, previous, links)
     fields_of_mirror = oracle.oracle_fields(mirrored(now), mirrored(previous), links)
     card = SimpleNamespace(skeleton=Skeleton.from_dict(oracle.SKELETON), taf_links=links,

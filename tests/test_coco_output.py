@@ -59,15 +59,19 @@ def test_each_image_is_a_first_frame(coco_images, tmp_path):
 
 
 def test_a_video_writes_every_decoded_person_per_frame(tmp_path):
-    coco, tracks = tmp_path / "coco.json", tmp_path / "tracks.json"
+    from staf_deploy.pipeline import Tracker, TrackOptions
+    from staf_deploy.video import open_video
+
+    coco = tmp_path / "coco.json"
     assert _track(SAMPLE, "-o", coco, "--format", "coco", "--max-frames", "4").exit_code == 0
-    assert _track(SAMPLE, "-o", tracks, "--max-frames", "4").exit_code == 0
     written = json.loads(coco.read_text())
-    assert {r["image_id"] for r in written} <= {0, 1, 2, 3}
     assert "file_name" not in written[0]
-    frames = json.loads(tracks.read_text())["frames"]
-    for frame in frames:  # tracked people are a subset of the decoded ones
-        assert len([r for r in written if r["image_id"] == frame["index"]]) >= len(frame["people"])
+    tracker = Tracker(TrackOptions(provider="cpu"))
+    decoded = {result.index: result.detections.scores.tolist()
+               for result in tracker.track(open_video(SAMPLE).frames(max_frames=4))}
+    assert len(decoded) == 4 and sum(map(len, decoded.values())) > 4
+    for index, scores in decoded.items():
+        assert [r["score"] for r in written if r["image_id"] == index] == pytest.approx(scores)
 
 
 def test_bad_image_input_is_one_line(tmp_path):

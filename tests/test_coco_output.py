@@ -71,7 +71,8 @@ def test_a_video_writes_every_decoded_person_per_frame(tmp_path):
                for result in tracker.track(open_video(SAMPLE).frames(max_frames=4))}
     assert len(decoded) == 4 and sum(map(len, decoded.values())) > 4
     for index, scores in decoded.items():
-        assert [r["score"] for r in written if r["image_id"] == index] == pytest.approx(scores)
+        assert [r["score"] for r in written if r["image_id"] == index] == \
+            pytest.approx(scores, abs=1e-4)  # written to 4 decimals
 
 
 def test_bad_image_input_is_one_line(tmp_path):

@@ -190,7 +190,7 @@ def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale,
 
     from staf_export.distillation import (DISTILLATION_HELD_OUT, DistillationConfig, Teacher,
                                           distil, distillation_frames, evenly_spaced_frames,
-                                          label)
+                                          held_out_loss, label)
     from staf_export.export import build_step, export_step, model_card, sha256_of
     from staf_export.training import find_file
 
@@ -229,10 +229,14 @@ def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale,
             torch.save(saved, labelled_path)
     labels, held_out = saved["training"], saved["held_out"]
     labelling_seconds = time.perf_counter() - started
-    log(f"Model I-{topology}: {len(labels)} training frames, {len(held_out)} held-out")
+    before = held_out_loss(step, held_out)
+    log(f"Model I-{topology}: {len(labels)} training frames, {len(held_out)} held-out; "
+        f"held-out loss before {before}")
     training_started = time.perf_counter()
     history = distil(step, labels, config, log, held_out)
     seconds = time.perf_counter() - training_started
+    after = held_out_loss(step, held_out)
+    log(f"Model I-{topology}: held-out loss after {after} ({seconds:.0f} s)")
     teacher = "flip" + (" and multi-scale" if multi_scale else "") if flip else "multi-scale"
     training = {
         "status": f"trained: the six stages toward the pretrained network's {teacher} averaged "
@@ -250,6 +254,8 @@ def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale,
         "seconds": round(seconds),
         "final_training_loss": round(float(np.mean(
             [h["loss"] for h in history[-max(len(history) // 20, 1):]])), 6),
+        "held_out_loss_before": before,
+        "held_out_loss_after": after,
         "held_out_curve": [h for h in history if "held_out" in h],
         "command": "staf-train " + " ".join(sys.argv[1:]),
     }

@@ -57,12 +57,27 @@ def test_a_few_steps_bring_model_one_toward_the_flip_teacher(paf_weights):
     assert not all(torch.equal(a, b) for a, b in zip(stage_weights, step.stages.parameters()))
 
 
+def test_only_the_last_stages_train_when_told(paf_weights):
+    from staf_export.export import build_step
+
+    step = build_step("I", "B", graph_path=paf_weights)
+    config = DistillationConfig(height=192, steps=2, batch=1, trained_stages=2)
+    labels = Labels(*map(list, zip(Teacher(MODEL_ONE, step, config)(frames()[0]))))
+    before = [[p.detach().clone() for p in stage.parameters()] for stage in step.stages]
+    distil(step, labels, config, log=lambda message: None)
+    changed = [not all(torch.equal(a, b) for a, b in zip(weights, stage.parameters()))
+               for weights, stage in zip(before, step.stages)]
+    assert changed == [False] * 4 + [True] * 2
+
+
 @pytest.mark.parametrize("model, option, message", [
     ("I-B", ["--taf-steps", "5"], "Error: --taf-steps: not used in training Model I"),
     ("I-B", ["--no-teacher-flip"], "Error: Model I needs a teacher better than itself: keep "
                                    "--teacher-flip or add --teacher-multi-scale"),
-    ("II-B", ["--teacher-multi-scale"], "Error: --teacher-flip and --teacher-multi-scale are "
-                                        "for Model I"),
+    ("II-B", ["--teacher-multi-scale"], "Error: --teacher-flip, --teacher-multi-scale and "
+                                        "--trained-stages are for Model I"),
+    ("III-B", ["--trained-stages", "1"], "Error: --teacher-flip, --teacher-multi-scale and "
+                                         "--trained-stages are for Model I"),
 ])
 def test_options_of_the_other_trainer_are_one_line_errors(tmp_path, paf_weights, model, option,
                                                           message):

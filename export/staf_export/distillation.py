@@ -49,6 +49,7 @@ class DistillationConfig:
     betas: tuple = (0.9, 0.999)
     weight_decay: float = 0.0
     batch: int = 2  # whole frames a step
+    trained_stages: int = 6  # the last this many of the six CPM stages train
 
     def labelling(self):
         """What decides the labels (a cache of them is valid for these)."""
@@ -174,7 +175,8 @@ def distil(step, labels, config, log=print, held_out=None):
                        for index in rng.integers(len(labels), size=config.batch)) / config.batch
 
     step.train()
-    history = optimise(freeze_all_but(step, list(step.stages)), config.steps, loss_of_step,
-                       config, log, "six stages", evaluate)
+    trained = list(step.stages)[-config.trained_stages:]
+    history = optimise(freeze_all_but(step, trained), config.steps, loss_of_step, config, log,
+                       f"the last {len(trained)} stages", evaluate)
     step.eval()
     return history

@@ -1,11 +1,14 @@
-"""What each decoder change is worth: COCO AP on human labels and tracking on held-out cam02.
+"""What each decoder change is worth: COCO AP on human labels, and tracking on held-out cam02
+and on vtest's crowd of small walkers.
 
     python -m bench.experiments.decoder_on_labels [--model M.onnx] [--json F]
 
 Variants of the decoder's options (and flip-test averaging) on Model I-B. AP: the labelled sets
 of `python -m bench labelled` (human labels, pooled). Tracking: cam02.mp4 (held out from every
-training run), 100 frames at 60 fps, against the pseudo-ground-truth of bench/common.py (Model
-I-B at height 736 with the default decoder; no human labels exist for this clip).
+training run), 100 frames at 60 fps, and vtest.avi, 300 frames, against the
+pseudo-ground-truth of bench/common.py (Model I-B at a larger height with the default decoder;
+no human labels exist for these clips, and this ground truth favours the default decoder),
+with the decoded people per frame.
 
 Found (docs/decoder_on_labels.json, 2026-12-17, Xeon with AMX): ranking people by their summed
 keypoint confidences instead of OpenPose's mean score (31.5 alone) and scoring limbs up to half
@@ -21,11 +24,16 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from bench.common import clip, default_model, kept_frames, pseudo_ground_truth, score
 from bench.labelled import StafDetector, load_labelled, results_of, scores_by_set
 from staf_deploy.pipeline import Tracker, TrackOptions
 from staf_deploy.poses import DecoderOptions
 from staf_deploy.video import open_video
+
+
+CLIPS = ("cam02.mp4", "vtest.avi")
 
 
 def variants(model):
@@ -38,6 +46,7 @@ def variants(model):
         "limbs up to 0.5": replace(plain, decoder=replace(openpose, max_limb_length=0.5)),
         "both (the default)": plain,
         "both, PAF fraction 0.7": replace(plain, decoder=DecoderOptions(paf_min_fraction=0.7)),
+        "both, PAF threshold 0.01": replace(plain, decoder=DecoderOptions(paf_threshold=0.01)),
         "both, --flip": replace(plain, flip=True),
     }
 
@@ -48,21 +57,27 @@ def main():
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     labelled = load_labelled()
-    cam02 = clip("cam02.mp4")
-    gt_results, card = pseudo_ground_truth(cam02)
-    video_info = open_video(cam02.path).info()
+    clips = {name: clip(name) for name in CLIPS}
+    ground_truths = {name: pseudo_ground_truth(chosen) for name, chosen in clips.items()}
+    video_infos = {name: open_video(chosen.path).info() for name, chosen in clips.items()}
     rows = []
-    print(f"{'variant':<46}{'AP':>6}{'AP50':>6}{'AR':>6} | cam02 {'AP':>5}{'MOTA':>6}{'IDsw':>5}")
+    print(f"{'variant':<46}{'AP':>6}{'AP50':>6}{'AR':>6}" + "".join(
+        f" | {name[:5]} {'AP':>5}{'MOTA':>6}{'IDsw':>5}{'ppl':>5}" for name in CLIPS))
     for name, options in variants(args.model).items():
         stills = replace(options, detect_shots=False, reidentify_by_appearance=False)
         results, _ = results_of(StafDetector(name, stills), labelled.images)
-        pooled = scores_by_set(labelled, results)["pooled"]
-        tracked = list(Tracker(options).track(kept_frames(cam02)))
-        tracking = score(gt_results, tracked, video_info, card)
-        rows.append({"variant": name, "labelled": pooled, "cam02": tracking})
-        print(f"{name:<46}{pooled['AP']:6.1f}{pooled['AP50']:6.1f}{pooled['AR']:6.1f} | "
-              f"{tracking['ap']:11.1f}{tracking['mota']:6.1f}{tracking['id_switches']:5d}",
-              flush=True)
+        row = {"variant": name, "labelled": scores_by_set(labelled, results)["pooled"]}
+        for clip_name, chosen in clips.items():
+            tracked = list(Tracker(options).track(kept_frames(chosen)))
+            gt_results, gt_card = ground_truths[clip_name]
+            row[clip_name] = {**score(gt_results, tracked, video_infos[clip_name], gt_card),
+                              "detections_per_frame": float(np.mean(
+                                  [len(r.detections.scores) for r in tracked]))}
+        rows.append(row)
+        pooled = row["labelled"]
+        print(f"{name:<46}{pooled['AP']:6.1f}{pooled['AP50']:6.1f}{pooled['AR']:6.1f}" + "".join(
+            f" | {row[c]['ap']:11.1f}{row[c]['mota']:6.1f}{row[c]['id_switches']:5d}"
+            f"{row[c]['detections_per_frame']:5.2f}" for c in CLIPS), flush=True)
     if args.json:
         args.json.write_text(json.dumps({"model": Path(args.model).name, "rows": rows},
                                         indent=2) + "\n")

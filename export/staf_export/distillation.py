@@ -175,8 +175,10 @@ def distil(step, labels, config, log=print, held_out=None):
                        for index in rng.integers(len(labels), size=config.batch)) / config.batch
 
     step.train()
-    trained = list(step.stages)[-config.trained_stages:]
-    history = optimise(freeze_all_but(step, trained), config.steps, loss_of_step, config, log,
-                       f"the last {len(trained)} stages", evaluate)
+    first = len(step.stages) - config.trained_stages
+    name = f"stage {first + 1}" if first + 1 == len(step.stages) else \
+        f"stages {first + 1}-{len(step.stages)}"
+    history = optimise(freeze_all_but(step, list(step.stages)[first:]), config.steps,
+                       loss_of_step, config, log, name, evaluate)
     step.eval()
     return history

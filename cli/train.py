@@ -71,7 +71,8 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
     heatmap branch together, then its TAF block. The backbone and stage 1 stay frozen.
 
     Model I: its six stages learn to give in one pass the fields that the pretrained network
-    gives with --flip (and --multi-scale); the backbone stays frozen."""
+    gives with --flip (and --multi-scale); the backbone stays frozen. On the shared footage
+    this did not beat the pretrained weights on human labels (docs/training/README.md)."""
     # OpenMP threads that spin while they wait made each training step several times slower
     # on a busy 2-core machine; set before torch starts them (the environment's value wins).
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")

@@ -106,7 +106,9 @@ class Labeller:
     on the student's grid and the teacher's decoded poses in grid coordinates."""
     model_one: torch.nn.Module
     config: TrainingConfig
-    options: DecoderOptions = field(default_factory=DecoderOptions)
+    # OpenPose's rules, which labelled the shipped Models II-B and III-B, so that their commands
+    # (models/README.md) still make the same labels under the runtime's newer defaults.
+    options: DecoderOptions = field(default_factory=DecoderOptions.openpose)
 
     def __post_init__(self):
         self.decoder = Decoder(Skeleton.from_dict(self.model_one.skeleton), STRIDE, self.options)

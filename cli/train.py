@@ -50,6 +50,9 @@ import click
 @click.option("--teacher-multi-scale", is_flag=True,
               help="Model I: the teacher also averages over 2x, 1x and 0.5x the height "
                    "(--multi-scale).")
+@click.option("--teacher-targets", type=click.Choice(["fields", "poses"]), default=None,
+              help="Model I: learn the teacher's averaged fields, or its decoded poses drawn "
+                   "as ground truth is drawn (default fields).")
 @click.option("--trained-stages", type=click.IntRange(1, 6), default=None,
               help="Model I: train only the last this many of its six stages (default 6).")
 @click.option("--learning-rate", type=click.FloatRange(0, min_open=True), default=None,
@@ -64,8 +67,8 @@ import click
                    "the same way (several GB, memory-mapped; labelling takes minutes).")
 def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_length, recovery,
          image_mode_iterations, image_mode_share, teacher_scale, foreground_weight,
-         teacher_flip, teacher_multi_scale, trained_stages, learning_rate, init_graph, seed,
-         cache):
+         teacher_flip, teacher_multi_scale, teacher_targets, trained_stages, learning_rate,
+         init_graph, seed, cache):
     """Train Model II's recurrent stage (Image Mode, then Video Mode with long unrolls and
     recovery from corrupted state) and then its TAF block; or Model III's [PAF, TAF] block and
     heatmap branch together, then its TAF block. The backbone and stage 1 stay frozen.
@@ -101,12 +104,12 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
         if given:
             raise click.ClickException(f"{', '.join(given)}: not used in training Model I")
         distil_model_one(topology, weights, list(data), out_dir, spatial_steps,
-                         teacher_flip is not False, teacher_multi_scale, trained_stages,
-                         learning_rate, seed, cache)
+                         teacher_flip is not False, teacher_multi_scale, teacher_targets,
+                         trained_stages, learning_rate, seed, cache)
         return
-    if teacher_multi_scale or teacher_flip is not None or trained_stages is not None:
-        raise click.ClickException("--teacher-flip, --teacher-multi-scale and --trained-stages "
-                                   "are for Model I")
+    if teacher_multi_scale or teacher_flip is not None or teacher_targets or trained_stages:
+        raise click.ClickException("--teacher-flip, --teacher-multi-scale, --teacher-targets "
+                                   "and --trained-stages are for Model I")
     chosen = {"spatial_steps": spatial_steps, "taf_steps": taf_steps,
               "sequence_length": sequence_length, "recovery_probability": recovery,
               "image_mode_iterations": image_mode_iterations,
@@ -186,20 +189,21 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
     log(f"wrote {path} in {time.perf_counter() - started:.0f} s")
 
 
-def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale, trained_stages,
-                     learning_rate, seed, cache):
+def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale, targets,
+                     trained_stages, learning_rate, seed, cache):
     """The pretrained Model I, its six stages trained toward its own flip (and multi-scale)
     averaged fields; written as staf-I-TOPOLOGY-coco18.onnx and training.json."""
     import numpy as np
     import torch
 
     from staf_export.distillation import (DISTILLATION_HELD_OUT, DistillationConfig, Teacher,
-                                          distil, distillation_frames, evenly_spaced_frames,
-                                          held_out_loss, label)
+                                          distil, distillation_frames, drawn_as_ground_truth,
+                                          evenly_spaced_frames, held_out_loss, label)
     from staf_export.export import build_step, export_step, model_card, sha256_of
     from staf_export.training import find_file
 
-    chosen = {"steps": steps, "learning_rate": learning_rate, "trained_stages": trained_stages}
+    chosen = {"steps": steps, "learning_rate": learning_rate, "trained_stages": trained_stages,
+              "targets": targets}
     config = DistillationConfig(seed=seed, flip=flip, multi_scale=multi_scale,
                                 **{k: v for k, v in chosen.items() if v is not None})
     if not (flip or multi_scale):
@@ -233,6 +237,8 @@ def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale,
             cache.mkdir(exist_ok=True)
             torch.save(saved, labelled_path)
     labels, held_out = saved["training"], saved["held_out"]
+    if config.targets == "poses":
+        labels, held_out = (drawn_as_ground_truth(part, step, config) for part in (labels, held_out))
     labelling_seconds = time.perf_counter() - started
     before = held_out_loss(step, held_out)
     log(f"Model I-{topology}: {len(labels)} training frames, {len(held_out)} held-out; "
@@ -243,13 +249,15 @@ def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale,
     after = held_out_loss(step, held_out)
     log(f"Model I-{topology}: held-out loss after {after} ({seconds:.0f} s)")
     teacher = "flip" + (" and multi-scale" if multi_scale else "") if flip else "multi-scale"
+    what = "averaged fields" if config.targets == "fields" else \
+        "averaged fields' decoded poses, drawn as ground truth"
     training = {
         "status": f"trained: the last {config.trained_stages} of the six stages toward the "
-                  f"pretrained network's {teacher} averaged fields",
+                  f"pretrained network's {teacher} {what}",
         "text": "Model I's backbone is the pretrained PAF network's. The last "
-                f"{config.trained_stages} of its six stages are fine-tuned so that one pass gives the fields the pretrained network gives with "
-                f"{teacher} averaging (test-time augmentation), on frames of the training "
-                "footage; no human annotation. The TAF block is not trained on video: a copy of "
+                f"{config.trained_stages} of its six stages are fine-tuned toward what the "
+                f"pretrained network gives with {teacher} averaging (test-time augmentation): "
+                f"its {what}, on frames of the training footage; no human annotation. The TAF block is not trained on video: a copy of "
                 "each limb's PAF (topology B's warm start; zero for keypoint TAFs) plus a "
                 "residual initialised to zero.",
         "data": {"videos": list(config.labelling()["videos"]),

@@ -9,7 +9,7 @@ from click.testing import CliRunner  # noqa: E402
 from conftest import REPO, SHARED_DATA  # noqa: E402
 from staf_cli.train import main as staf_train  # noqa: E402
 from staf_export.distillation import (DistillationConfig, Labels, Teacher, distil,  # noqa: E402
-                                      held_out_loss)
+                                      drawn_as_ground_truth, held_out_loss)
 from staf_export.training import read_video  # noqa: E402
 
 pytestmark = pytest.mark.slow
@@ -39,6 +39,24 @@ def test_a_multi_scale_teacher_labels_on_the_students_grid(model_one):
     assert np.array_equal(features, same_features)
     assert averaged.shape == target.shape
     assert 0 < np.abs(averaged - target).mean() < 0.05  # the same people, seen better
+
+
+def test_decoded_poses_are_drawn_as_ground_truth_and_unsure_people_left_out(model_one):
+    config = DistillationConfig(targets="poses", height=368)
+    teacher = Teacher(MODEL_ONE, model_one, config)
+    labels = Labels(*map(list, zip(*[teacher(frame) for frame in frames()])))
+    drawn = drawn_as_ground_truth(labels, model_one, config)
+    assert drawn.features is labels.features
+    for target, redrawn, mask in zip(labels.targets, drawn.targets, drawn.masks):
+        assert redrawn.shape == target.shape and mask.shape == target.shape[1:]
+        heatmaps = redrawn[model_one.paf_channels:-1].astype(np.float32)
+        assert heatmaps.max() > 0.95  # a drawn keypoint peaks at 1
+        assert set(np.unique(mask)) <= {0.0, 1.0} and mask.mean() > 0.5
+        # Where the teacher saw no one, the drawn fields are background (but for the Gaussians'
+        # tails) and no limb.
+        empty = target[model_one.paf_channels:-1].astype(np.float32).max(axis=0) < 0.01
+        assert np.mean(redrawn[-1][empty] > 0.99) > 0.95
+        assert np.mean(np.abs(redrawn[:model_one.paf_channels][:, empty]).max(axis=0) == 0) > 0.95
 
 
 def test_a_few_steps_bring_model_one_toward_the_flip_teacher(paf_weights):
@@ -74,10 +92,10 @@ def test_only_the_last_stages_train_when_told(paf_weights):
     ("I-B", ["--taf-steps", "5"], "Error: --taf-steps: not used in training Model I"),
     ("I-B", ["--no-teacher-flip"], "Error: Model I needs a teacher better than itself: keep "
                                    "--teacher-flip or add --teacher-multi-scale"),
-    ("II-B", ["--teacher-multi-scale"], "Error: --teacher-flip, --teacher-multi-scale and "
-                                        "--trained-stages are for Model I"),
-    ("III-B", ["--trained-stages", "1"], "Error: --teacher-flip, --teacher-multi-scale and "
-                                         "--trained-stages are for Model I"),
+    ("II-B", ["--teacher-multi-scale"], "Error: --teacher-flip, --teacher-multi-scale, "
+                                        "--teacher-targets and --trained-stages are for Model I"),
+    ("III-B", ["--trained-stages", "1"], "Error: --teacher-flip, --teacher-multi-scale, "
+                                         "--teacher-targets and --trained-stages are for Model I"),
 ])
 def test_options_of_the_other_trainer_are_one_line_errors(tmp_path, paf_weights, model, option,
                                                           message):

@@ -21,9 +21,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from staf_deploy.card import Skeleton
+from staf_deploy.poses import Decoder
 from staf_deploy.step import NetworkStep, network_image
+from .field_rendering import render_heatmaps, render_pafs
 from .network import STRIDE
-from .training import TRAINING_STILLS, find_file, freeze_all_but, optimise, resample_fields
+from .training import (TRAINING_STILLS, box_mask, find_file, freeze_all_but, optimise,
+                       resample_fields)
 
 FOOTAGE = ("intel__one-by-one-person-detection_indoor.mp4", "mmaction2__demo_armwrestling.mp4",
            "mmaction2__demo_skeleton_two_people_indoor.mp4",
@@ -50,6 +54,19 @@ class DistillationConfig:
     weight_decay: float = 0.0
     batch: int = 2  # whole frames a step
     trained_stages: int = 6  # the last this many of the six CPM stages train
+    # "fields": the teacher's averaged fields. "poses": its decoded poses, drawn the way ground
+    # truth is drawn (Gaussians of `sigma` cells, PAFs `paf_width` cells either side of a limb),
+    # with the cells around people too unsure to be labels left out of the loss.
+    targets: str = "fields"
+    sigma: float = 1.0
+    paf_width: float = 1.0
+    label_threshold: float = 0.2  # keypoint confidence a drawn keypoint needs
+    label_min_keypoints: int = 6  # drawn keypoints a labelled person needs
+    unsure_margin: int = 2  # cells around an unsure person's keypoints left out
+
+    def __post_init__(self):
+        if self.targets not in ("fields", "poses"):
+            raise ValueError(f"targets {self.targets!r}: expected 'fields' or 'poses'")
 
     def labelling(self):
         """What decides the labels (a cache of them is valid for these)."""
@@ -65,12 +82,39 @@ class DistillationConfig:
 @dataclass
 class Labels:
     """Per frame: the student's backbone features and the teacher's PAFs and heatmaps
-    concatenated (in that order), both on the student's grid, float16."""
+    concatenated (in that order), both on the student's grid, float16; and where given, the
+    (h, w) weight of each cell in the loss."""
     features: list
     targets: list
+    masks: list = None
 
     def __len__(self):
         return len(self.features)
+
+
+def drawn_as_ground_truth(labels, step, config):
+    """The labels with the teacher's decoded poses, drawn the way ground truth is drawn, as
+    targets (config.targets "poses")."""
+    skeleton = Skeleton.from_dict(step.skeleton)
+    decoder = Decoder(skeleton, STRIDE)
+    targets, masks = [], []
+    for target in labels.targets:
+        pafs, heatmaps = (np.asarray(part, np.float32) for part in
+                          (target[:step.paf_channels], target[step.paf_channels:]))
+        keypoints, _ = decoder(heatmaps, pafs)
+        poses = keypoints.copy()
+        poses[poses[..., 2] < config.label_threshold] = 0
+        sure = (poses[..., 2] > 0).sum(axis=1) >= config.label_min_keypoints
+        grid = heatmaps.shape[1:]
+        drawn = np.concatenate([
+            render_pafs(poses[sure], skeleton.limbs, grid, config.paf_width,
+                        skeleton.paf_channels),
+            render_heatmaps(poses[sure], grid, config.sigma)])
+        mask = np.ones(grid, np.float32)
+        box_mask(mask, keypoints[~sure], config.unsure_margin)
+        targets.append(drawn.astype(np.float16))
+        masks.append(mask)
+    return Labels(labels.features, targets, masks)
 
 
 def evenly_spaced_frames(path, count):
@@ -130,21 +174,25 @@ def label(frames, teacher, log=print):
     return labels
 
 
-def stage_losses(step, features, targets):
-    """Sum over the six stages of the L2 of their PAFs and heatmaps against the targets."""
+def stage_losses(step, features, targets, mask=None):
+    """Sum over the six stages of the L2 of their PAFs and heatmaps against the targets, each
+    cell weighted by `mask` (1, 1, h, w) where given."""
     pafs_target, heatmaps_target = targets[:, :step.paf_channels], targets[:, step.paf_channels:]
+    error = (lambda output, target: F.mse_loss(output.float(), target)) if mask is None else \
+        (lambda output, target: ((output.float() - target) ** 2 * mask).mean())
     loss, stage_input = 0.0, features
     for stage in step.stages:
         pafs, heatmaps = stage.paf(stage_input), stage.heatmap(stage_input)
-        loss = loss + F.mse_loss(pafs.float(), pafs_target) + \
-            F.mse_loss(heatmaps.float(), heatmaps_target)
+        loss = loss + error(pafs, pafs_target) + error(heatmaps, heatmaps_target)
         stage_input = torch.cat([pafs, heatmaps, features], dim=1)
     return loss
 
 
 def frame_loss(step, labels, index):
     as_tensor = lambda array: torch.from_numpy(array[None].astype(np.float32))
-    return stage_losses(step, as_tensor(labels.features[index]), as_tensor(labels.targets[index]))
+    mask = None if labels.masks is None else as_tensor(labels.masks[index][None])
+    return stage_losses(step, as_tensor(labels.features[index]), as_tensor(labels.targets[index]),
+                        mask)
 
 
 def bf16_autocast():

@@ -79,13 +79,13 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
     # OpenMP threads that spin while they wait made each training step several times slower
     # on a busy 2-core machine; set before torch starts them (the environment's value wins).
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-    import numpy as np
     import torch
 
     from staf_export.export import build_step, export_step, model_card, sha256_of, step_from_graph
     from staf_export.training import (HELD_OUT, TRAINING_STILLS, TRAINING_VIDEOS, Labeller,
-                                      TrainingConfig, build_dataset, describe, held_out_footage,
-                                      held_out_losses, load_footage, save_footage, train)
+                                      TrainingConfig, build_dataset, describe, final_loss,
+                                      held_out_footage, held_out_losses, load_footage,
+                                      save_footage, train)
 
     model_type, _, topology = model.partition("-")
     if model_type not in ("I", "II", "III") or topology not in ("A", "B", "C"):
@@ -156,8 +156,7 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
     seconds = time.perf_counter() - model_started
     after = held_out_losses(step, held_out, config)
     log(f"Model {model}: held-out losses after {after} ({seconds:.0f} s)")
-    final = {phase: round(float(np.mean([h["loss"] for h in rows[-max(len(rows) // 20, 1):]])), 6)
-             for phase, rows in history.items()}
+    final = {phase: final_loss(rows) for phase, rows in history.items()}
     training = {
         "status": ("trained: recurrent stage in Image and Video Mode, then the TAF block"
                    if model_type == "II" else
@@ -191,16 +190,16 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
 
 def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale, targets,
                      trained_stages, learning_rate, seed, cache):
-    """The pretrained Model I, its six stages trained toward its own flip (and multi-scale)
-    averaged fields; written as staf-I-TOPOLOGY-coco18.onnx and training.json."""
-    import numpy as np
+    """The pretrained Model I, its last `trained_stages` stages trained toward its own flip (and
+    multi-scale) averaged fields or their decoded poses; written as staf-I-TOPOLOGY-coco18.onnx
+    and training.json."""
     import torch
 
     from staf_export.distillation import (DISTILLATION_HELD_OUT, DistillationConfig, Teacher,
                                           distil, distillation_frames, drawn_as_ground_truth,
                                           evenly_spaced_frames, held_out_loss, label)
     from staf_export.export import build_step, export_step, model_card, sha256_of
-    from staf_export.training import find_file
+    from staf_export.training import final_loss, find_file
 
     chosen = {"steps": steps, "learning_rate": learning_rate, "trained_stages": trained_stages,
               "targets": targets}
@@ -220,9 +219,6 @@ def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale,
         log(f"{cache} was labelled differently; labelling again")
         saved = None
     if saved is None:
-        teacher_graph = out_dir / f"teacher-I-{topology}.onnx"
-        export_step(step, teacher_graph, model_card(step, sha256_of(weights)))
-        teacher = Teacher(teacher_graph, step, config)
         try:
             frames = distillation_frames(data, config)
             held_out_frames = [frame for name in DISTILLATION_HELD_OUT for frame in
@@ -230,15 +226,21 @@ def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale,
                                                     config.frames_per_video)]
         except FileNotFoundError as error:
             raise click.ClickException(str(error)) from None
-        saved = {"labelling": config.labelling(), "training": label(frames, teacher, log),
-                 "held_out": label(held_out_frames, teacher, log)}
-        teacher_graph.unlink()
+        teacher_graph = out_dir / f"teacher-I-{topology}.onnx"
+        try:
+            export_step(step, teacher_graph, model_card(step, sha256_of(weights)))
+            teacher = Teacher(teacher_graph, step, config)
+            saved = {"labelling": config.labelling(), "training": label(frames, teacher, log),
+                     "held_out": label(held_out_frames, teacher, log)}
+        finally:
+            teacher_graph.unlink(missing_ok=True)
         if cache is not None:
             cache.mkdir(exist_ok=True)
             torch.save(saved, labelled_path)
     labels, held_out = saved["training"], saved["held_out"]
     if config.targets == "poses":
-        labels, held_out = (drawn_as_ground_truth(part, step, config) for part in (labels, held_out))
+        labels, held_out = (drawn_as_ground_truth(part, step, config)
+                            for part in (labels, held_out))
     labelling_seconds = time.perf_counter() - started
     before = held_out_loss(step, held_out)
     log(f"Model I-{topology}: {len(labels)} training frames, {len(held_out)} held-out; "
@@ -251,22 +253,22 @@ def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale,
     teacher = "flip" + (" and multi-scale" if multi_scale else "") if flip else "multi-scale"
     what = "averaged fields" if config.targets == "fields" else \
         "averaged fields' decoded poses, drawn as ground truth"
+    labelling = config.labelling()
     training = {
         "status": f"trained: the last {config.trained_stages} of the six stages toward the "
                   f"pretrained network's {teacher} {what}",
         "text": "Model I's backbone is the pretrained PAF network's. The last "
                 f"{config.trained_stages} of its six stages are fine-tuned toward what the "
                 f"pretrained network gives with {teacher} averaging (test-time augmentation): "
-                f"its {what}, on frames of the training footage; no human annotation. The TAF block is not trained on video: a copy of "
-                "each limb's PAF (topology B's warm start; zero for keypoint TAFs) plus a "
-                "residual initialised to zero.",
-        "data": {"videos": list(config.labelling()["videos"]),
-                 "stills": config.labelling()["stills"], "held_out": list(DISTILLATION_HELD_OUT),
+                f"its {what}, on frames of the training footage; no human annotation. The TAF "
+                "block is not trained on video: a copy of each limb's PAF (topology B's warm "
+                "start; zero for keypoint TAFs) plus a residual initialised to zero.",
+        "data": {"videos": labelling["videos"], "stills": labelling["stills"],
+                 "held_out": labelling["held_out"],
                  "frames": len(labels), "labelling_seconds": round(labelling_seconds)},
         "config": config.describe(),
         "seconds": round(seconds),
-        "final_training_loss": round(float(np.mean(
-            [h["loss"] for h in history[-max(len(history) // 20, 1):]])), 6),
+        "final_training_loss": final_loss(history),
         "held_out_loss_before": before,
         "held_out_loss_after": after,
         "held_out_curve": [h for h in history if "held_out" in h],

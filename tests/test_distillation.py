@@ -24,7 +24,8 @@ def test_a_teacher_without_augmentation_gives_the_students_own_fields(model_one)
     teacher = Teacher(MODEL_ONE, model_one, DistillationConfig(flip=False, height=192))
     features, target = teacher(frames()[0])
     assert features.dtype == target.dtype == np.float16
-    assert features.shape[1:] == target.shape[1:] == (24, 30)  # 300x368 at height 192: 192x236, padded
+    # 300 x 368 at height 192 is 192 x 236, padded to 192 x 240.
+    assert features.shape[1:] == target.shape[1:] == (24, 30)
     with torch.no_grad():
         pafs, heatmaps = model_one.multi_stage(torch.from_numpy(features[None].astype(np.float32)))
     own = np.concatenate([pafs[0].numpy(), heatmaps[0].numpy()])

@@ -17,8 +17,8 @@ cam02 and vtest unchanged (cam02 AP 77.7, MOTA 60.3, no id switch), so both are 
 A PAF fraction of 0.7 (OpenPose: 0.8) added 0.2 AP and 4 id switches on cam02, so it stays
 0.8. A PAF threshold of 0.01 (OpenPose: 0.05) gave 33.6 AP (AP50 58.9 -> 63.1) and cam02 AP
 78.0, MOTA 60.0; but on vtest's small walkers it decodes fewer people, 2.43 a frame against
-2.72 (at frame 120 one, where the default decodes three and tracks two), and MOTA falls from
-23.9 to 22.3. So it stays 0.05. Flip-test averaging gives 37.1 AP, and on cam02 AP 81.4
+2.72, and MOTA falls from 23.9 to 22.3 (an overlay of frames 120 and 240 showed people lost).
+So it stays 0.05. Flip-test averaging gives 37.1 AP, and on cam02 AP 81.4
 and MOTA 65.9, at twice the network's cost: an option (--flip), not the default.
 """
 

@@ -4,13 +4,14 @@
 The teacher is a Model I step graph run as `staf-track` runs it (`NetworkStep`: fp32 on the
 CPU provider, with flip and optionally multi-scale averaging). The student starts from the same
 weights. Frames come from the training videos and stills, resized to the student's input height
-as the runtime resizes them. Each frame's backbone features are computed once, and only the six
-CPM stages train (the backbone and each branch's first depthwise filters over the features stay
-as they were), so a step runs no backbone. The loss is the L2 of every stage's heatmaps and
-PAFs against the teacher's final fields (OpenPose's intermediate supervision), over whole
-frames: on a crop, the stages would see zero padding where the teacher saw more of the frame
-(with the pretrained weights, a 32 x 40 cell crop's loss is several times a whole frame's). Model I's TAF block is the PAF warm start with a zero residual, so its TAFs follow
-the new PAFs as they are.
+as the runtime resizes them. Each frame's backbone features are computed once, and only the CPM
+stages train, all six or the last few (the backbone and each branch's first depthwise filters
+over the features stay as they were), so a step runs no backbone. The loss is the L2 of every
+stage's heatmaps and PAFs against the teacher's final fields, or against its decoded poses
+drawn as ground truth (OpenPose's intermediate supervision), over whole frames: on a crop, the
+stages would see zero padding where the teacher saw more of the frame (a scratch run's first
+32 x 40-cell crops had about 6 times a whole frame's loss). Model I's TAF block is the PAF warm
+start with a zero residual, so its TAFs follow the new PAFs as they are.
 """
 
 import time
@@ -27,7 +28,7 @@ from staf_deploy.step import NetworkStep, network_image
 from .field_rendering import render_heatmaps, render_pafs
 from .network import STRIDE
 from .training import (TRAINING_STILLS, box_mask, find_file, freeze_all_but, optimise,
-                       resample_fields)
+                       resample_fields, sure_poses)
 
 FOOTAGE = ("intel__one-by-one-person-detection_indoor.mp4", "mmaction2__demo_armwrestling.mp4",
            "mmaction2__demo_skeleton_two_people_indoor.mp4",
@@ -47,8 +48,8 @@ class DistillationConfig:
     height: int = 368  # the student's (and the runtime's default) input height
     frames_per_video: int = 25  # evenly spaced over each video
     steps: int = 1200
-    # Adam's, halved at 50 % and 80 % of the steps. 1e-4 made the first steps' loss several
-    # times the pretrained one; 1e-5 and 3e-5 both more than halved it in 20 steps.
+    # Adam's, halved at 50 % and 80 % of the steps. In a trial on two frames, 1e-4 raised the
+    # loss above the pretrained one at first; 1e-5 and 3e-5 lowered it.
     learning_rate: float = 2e-5
     betas: tuple = (0.9, 0.999)
     weight_decay: float = 0.0
@@ -102,16 +103,13 @@ def drawn_as_ground_truth(labels, step, config):
         pafs, heatmaps = (np.asarray(part, np.float32) for part in
                           (target[:step.paf_channels], target[step.paf_channels:]))
         keypoints, _ = decoder(heatmaps, pafs)
-        poses = keypoints.copy()
-        poses[poses[..., 2] < config.label_threshold] = 0
-        sure = (poses[..., 2] > 0).sum(axis=1) >= config.label_min_keypoints
+        sure, unsure = sure_poses(keypoints, config.label_threshold, config.label_min_keypoints)
         grid = heatmaps.shape[1:]
         drawn = np.concatenate([
-            render_pafs(poses[sure], skeleton.limbs, grid, config.paf_width,
-                        skeleton.paf_channels),
-            render_heatmaps(poses[sure], grid, config.sigma)])
+            render_pafs(sure, skeleton.limbs, grid, config.paf_width, skeleton.paf_channels),
+            render_heatmaps(sure, grid, config.sigma)])
         mask = np.ones(grid, np.float32)
-        box_mask(mask, keypoints[~sure], config.unsure_margin)
+        box_mask(mask, unsure, config.unsure_margin)
         targets.append(drawn.astype(np.float16))
         masks.append(mask)
     return Labels(labels.features, targets, masks)
@@ -209,7 +207,8 @@ def held_out_loss(step, labels):
 
 
 def distil(step, labels, config, log=print, held_out=None):
-    """Train Model I's six stages toward the labels; the loss history (with held-out losses)."""
+    """Train the last config.trained_stages of Model I's six stages toward the labels; the loss
+    history (with held-out losses)."""
     if step.model_type != "I":
         raise ValueError(f"distillation trains Model I, not Model {step.model_type}")
     torch.set_flush_denormal(True)

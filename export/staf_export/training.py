@@ -140,11 +140,16 @@ class Labeller:
         return self.model_one.backbone(image.permute(0, 3, 1, 2).float().contiguous())
 
     def sure_poses(self, keypoints):
-        """Keypoints confident enough to be labels, people with enough of them; and the rest."""
-        poses = keypoints.copy()
-        poses[poses[..., 2] < self.config.label_threshold] = 0
-        sure = (poses[..., 2] > 0).sum(axis=1) >= self.config.label_min_keypoints
-        return poses[sure], keypoints[~sure]
+        return sure_poses(keypoints, self.config.label_threshold, self.config.label_min_keypoints)
+
+
+def sure_poses(keypoints, threshold, min_keypoints):
+    """Keypoints confident enough to be labels, of the people with enough of them; and the
+    other people as they were."""
+    poses = keypoints.copy()
+    poses[poses[..., 2] < threshold] = 0
+    sure = (poses[..., 2] > 0).sum(axis=1) >= min_keypoints
+    return poses[sure], keypoints[~sure]
 
 
 def resample_fields(fields, grid):
@@ -655,6 +660,11 @@ def optimise(parameters, steps, loss_of_step, config, log, name, evaluate=None):
                 line += f"  held-out {history[-1]['held_out']}"
             log(line + f"  ({time.perf_counter() - started:.0f} s)")
     return history
+
+
+def final_loss(history):
+    """The mean training loss of the last 5 % of the steps."""
+    return round(float(np.mean([h["loss"] for h in history[-max(len(history) // 20, 1):]])), 6)
 
 
 def train(step, footage, config, log=print, held_out=()):

@@ -6,14 +6,16 @@ their own keypoint lists. They are read in place and never trained on. Each imag
 frame (fresh recurrent state); every decoded person is a result (as `staf-track --format coco`
 writes them), scored by staf_deploy.evaluation.coco: keypoints mapped to COCO-17 by name, only
 the limbs where a set's skeleton is not COCO-17. Figures per set and pooled (all sets as one
-evaluation). Peers (bench/peers/: YOLO11n-pose, MoveNet MultiPose) run on the same images in the
-same run. The findings part says where the default's AP goes: keypoints not found and placed,
+evaluation). A first frame is where Models II and III start, not where they run: they are also
+scored at the last of N showings of each still (--showings, default 8), a video standing still,
+where their recurrent state has settled. Peers (bench/peers/: YOLO11n-pose, MoveNet MultiPose)
+run on the same images in the same run. The findings part says where the default's AP goes: keypoints not found and placed,
 people missed by size, false positives and fragments, and how well the person score ranks them.
 
-    python -m bench labelled [--models M.onnx ...] [--no-peers] [--record] [--json F]
+    python -m bench labelled [--models M.onnx ...] [--no-peers] [--showings N] [--record]
 
 --record stores each model's own figures (default decoder, one pass) in its card, under
-measured.labelled.
+measured.labelled (Models II and III: also under each_still_shown_N_times).
 """
 
 import datetime
@@ -54,6 +56,9 @@ def unavailable():
 def add_arguments(parser):
     add_models(parser, MODELS)
     parser.add_argument("--no-peers", action="store_true", help="leave out the peer models")
+    parser.add_argument("--showings", type=int, default=8,
+                        help="Models II and III are also scored at the last of this many "
+                             "showings of each still (default 8)")
     add_record(parser, "labelled")
 
 
@@ -85,21 +90,25 @@ def load_labelled():
 
 
 class StafDetector:
-    """Every decoded person of one STAF configuration on an image seen as a first frame."""
+    """Every decoded person of one STAF configuration on an image seen as a first frame, or,
+    with `showings` over 1, at the last of that many showings of it (a video standing still:
+    where a recurrent model's state settles)."""
 
-    def __init__(self, name, options, recorded_in=None):
+    def __init__(self, name, options, recorded_in=None, showings=1):
         from staf_deploy.coco import slots_of
         from staf_deploy.pipeline import Tracker
 
-        self.name = name
+        self.name, self.showings = name, showings
         self.recorded_in = recorded_in  # the model whose card takes these figures, if any
-        self.tracker = Tracker(replace(options, stills=True))
+        self.tracker = Tracker(replace(options, stills=showings == 1))
         self.slots = slots_of(self.tracker.card.skeleton.keypoints)
 
     def detect(self, image):
         from staf_deploy.coco import to_coco17
 
-        detections = self.tracker.track_frame(image).detections
+        self.tracker.reset()
+        for _ in range(self.showings):
+            detections = self.tracker.track_frame(image).detections
         return to_coco17(detections.keypoints, self.slots), detections.scores
 
 
@@ -155,29 +164,40 @@ def run(args):
     people = sum(a["num_keypoints"] > 0 for a in labelled.annotations)
     print(f"{len(labelled.images)} images, {people} labelled people, {len(SETS)} sets")
     detectors = [StafDetector(*configuration) for configuration in staf_configurations(args.models)]
+    detectors += [detector for detector in (
+        StafDetector(f"{Path(m).stem}, each still shown {args.showings} times",
+                     replace(detectors[0].tracker.options, model=m), m, args.showings)
+        for m in args.models) if detector.tracker.card.model_type != "I"]
     if not args.no_peers:
         detectors += load_peers()
-    rows = []
+    rows, records = [], {}
     for detector in detectors:
         results, seconds = results_of(detector, labelled.images)
         figures = scores_by_set(labelled, results)
-        rows.append({"name": detector.name, "seconds_per_image": seconds, "figures": figures})
+        rows.append({"name": detector.name, "seconds_per_image": seconds,
+                     "showings": getattr(detector, "showings", 1), "figures": figures})
         pooled = figures["pooled"]
         print(f"{detector.name:<58}" + "".join(f"{c} {pooled[c]:5.1f}  " for c in COLUMNS)
               + f"{1000 * seconds:6.0f} ms/image", flush=True)
         if len(rows) == 1:
             findings = where_ap_goes(labelled, results)
         if args.record and getattr(detector, "recorded_in", None):
-            record(Path(detector.recorded_in), "labelled", {
+            entry = records.setdefault(detector.recorded_in, {
                 "ground_truth": f"human labels: shared/data/labelled, {len(SETS)} sets, "
                                 f"{len(labelled.images)} images, {people} people",
                 "metric": "COCO OKS (pycocotools), COCO-17 by name, limbs only where a set's "
                           "skeleton is not COCO-17",
-                "pooled": {c: round(figures["pooled"][c], 1) for c in COLUMNS},
-                "ap_per_set": {name: round(figures[name]["AP"], 1) for name in SETS},
                 "command": "python -m bench labelled --record",
                 "date": datetime.date.today().isoformat(),
                 "machine": machine_line(machine())})
+            scores = {"pooled": {c: round(figures["pooled"][c], 1) for c in COLUMNS},
+                      "ap_per_set": {name: round(figures[name]["AP"], 1) for name in SETS}}
+            if detector.showings == 1:
+                entry.update(scores)
+            else:
+                entry[f"each_still_shown_{detector.showings}_times"] = scores
+    for model, entry in records.items():
+        record(Path(model), "labelled", entry)
     return {"images": len(labelled.images), "people": people, "sets": list(SETS), "rows": rows,
             "findings": findings}
 
@@ -267,7 +287,8 @@ def section(figures, out):
              f"from {len(figures['sets'])} sets ({', '.join(figures['sets'])}); ground truth: "
              "human labels. COCO OKS AP (pycocotools), keypoints mapped to COCO-17 by name, "
              "limbs only where a set's skeleton is not COCO-17. Pooled: all sets as one "
-             "evaluation. Each image is a first frame; every decoded person is a result.", ""]
+             "evaluation. Each image is a first frame (in the rows \"each still shown N times\", "
+             "the last of N showings of it); every decoded person is a result.", ""]
     lines += [table(["configuration", *COLUMNS, "ms/image"],
                    [[row["name"], *(f"{row['figures']['pooled'][c]:.1f}" for c in COLUMNS),
                      f"{1000 * row['seconds_per_image']:.0f}"] for row in figures["rows"]])]

@@ -58,6 +58,13 @@ import click
 @click.option("--learning-rate", type=click.FloatRange(0, min_open=True), default=None,
               help="Adam's rate, halved at 50 % and 80 % of each phase (default 2e-4; Model I "
                    "2e-5).")
+@click.option("--recurrent-stage", type=click.IntRange(2, 6), default=None,
+              help="Models II and III: the pretrained stage the recurrent stage starts as "
+                   "(default 3).")
+@click.option("--first-frame-depth", type=click.IntRange(1, 5), default=None,
+              help="Models II and III: a first frame runs the pretrained stages 1 to this "
+                   "before the recurrent stage, which must come after them (default 1: stage "
+                   "1 only).")
 @click.option("--init", "init_graph", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Start from this exported graph's weights (a Model II or III of "
               "the same type and topology) instead of the pretrained stage 3.")
@@ -68,7 +75,7 @@ import click
 def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_length, recovery,
          image_mode_iterations, image_mode_share, teacher_scale, foreground_weight,
          teacher_flip, teacher_multi_scale, teacher_targets, trained_stages, learning_rate,
-         init_graph, seed, cache):
+         recurrent_stage, first_frame_depth, init_graph, seed, cache):
     """Train Model II's recurrent stage (Image Mode, then Video Mode with long unrolls and
     recovery from corrupted state) and then its TAF block; or Model III's [PAF, TAF] block and
     heatmap branch together, then its TAF block. The backbone and stage 1 stay frozen.
@@ -99,7 +106,9 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
         ignored = {"--taf-steps": taf_steps, "--sequence-length": sequence_length,
                    "--recovery": recovery, "--image-mode-iterations": image_mode_iterations,
                    "--image-mode-share": image_mode_share, "--teacher-scale": teacher_scale,
-                   "--foreground-weight": foreground_weight, "--init": init_graph}
+                   "--foreground-weight": foreground_weight, "--init": init_graph,
+                   "--recurrent-stage": recurrent_stage,
+                   "--first-frame-depth": first_frame_depth}
         given = [name for name, value in ignored.items() if value is not None]
         if given:
             raise click.ClickException(f"{', '.join(given)}: not used in training Model I")
@@ -114,12 +123,16 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
               "sequence_length": sequence_length, "recovery_probability": recovery,
               "image_mode_iterations": image_mode_iterations,
               "image_mode_share": image_mode_share, "teacher_scale": teacher_scale,
-              "foreground_weight": foreground_weight, "learning_rate": learning_rate}
+              "foreground_weight": foreground_weight, "learning_rate": learning_rate,
+              "recurrent_stage": recurrent_stage, "first_frame_depth": first_frame_depth}
     try:
         config = replace(TrainingConfig(model_type=model_type, topology=topology, seed=seed),
                          **{k: v for k, v in chosen.items() if v is not None})
     except ValueError as error:
         raise click.ClickException(str(error)) from None
+    if init_graph is not None and (recurrent_stage, first_frame_depth) != (None, None):
+        raise click.ClickException("--recurrent-stage and --first-frame-depth: the --init "
+                                   "graph has its own")
     out_dir.mkdir(exist_ok=True)
     log = lambda message: click.echo(message, err=True)
     started = time.perf_counter()
@@ -146,9 +159,13 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
             raise click.ClickException(f"{init_graph} is Model {card['model_type']}-"
                                        f"{card['topology']}, not {model}")
         step.image_mode_iterations = config.image_mode_iterations
+        config = replace(config, recurrent_stage=step.recurrent_stage,
+                         first_frame_depth=step.first_frame_depth)
     else:
         step = build_step(model_type, topology, graph_path=weights,
-                          image_mode_iterations=config.image_mode_iterations)
+                          image_mode_iterations=config.image_mode_iterations,
+                          recurrent_stage=config.recurrent_stage,
+                          first_frame_depth=config.first_frame_depth)
     before = held_out_losses(step, held_out, config)
     log(f"Model {model}: held-out losses before {before}")
     model_started = time.perf_counter()

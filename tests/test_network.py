@@ -123,6 +123,46 @@ def test_exported_step_matches_pytorch_over_a_real_sequence(exported_step, real_
         assert sum(n.op_type == "Conv" for n in then_branch.node) == 20
 
 
+def test_a_deep_first_frame_runs_model_ones_stages_on_first_frames_only(tmp_path, model_one,
+                                                                       real_frames, paf_weights):
+    """Model II with first_frame_depth 5 and pretrained stage 6 as its recurrent stage: a first
+    frame's PAFs are Model I's (stage 6's PAF branch on stages 1-5); later frames run the
+    recurrent stage alone, as a depth-1 graph does."""
+    deep = build_step("II", "B", graph_path=paf_weights, recurrent_stage=6, first_frame_depth=5)
+    shallow = build_step("II", "B", graph_path=paf_weights, recurrent_stage=6)
+    grid = (real_frames[0].shape[0] // 8, real_frames[0].shape[1] // 8)
+    paths = [export_step(step, tmp_path / f"{name}.onnx", model_card(step), 184, 248)
+             for name, step in (("deep", deep), ("shallow", shallow))]
+    card = json.loads({p.key: p.value for p in onnx.load(paths[0]).metadata_props}[CARD_KEY])
+    assert card["first_frame_depth"] == 5 and card["recurrent_stage"] == 6
+    assert "stages 1 to 5" in card["first_frame"]
+    session = ort.InferenceSession(str(paths[0]), providers=["CPUExecutionProvider"])
+    state = [s.numpy() for s in deep.zero_state(*grid)]
+    names = [i.name for i in session.get_inputs()[1:]]
+    torch_state = deep.zero_state(*grid)
+    for number, frame in enumerate(real_frames[:3]):
+        image = torch.from_numpy(frame[None])
+        ours = session.run(None, {"image": frame[None], **dict(zip(names, state))})
+        with torch.no_grad():
+            theirs = deep(image, *torch_state)
+            if number == 0:
+                _, model_one_pafs, *_ = model_one(image, *model_one.zero_state(*grid))
+                assert np.abs(ours[1] - model_one_pafs.numpy()).max() <= 1e-4
+        assert all(np.abs(a - b.numpy()).max() <= 1e-4 for a, b in zip(ours, theirs))
+        state, torch_state = ours[3:], list(theirs[3:])
+    graphs = [onnx.load(str(path)).graph for path in paths]
+    later = [sum(n.op_type == "Conv" for n in graph.node) for graph in graphs]
+    assert later[0] == later[1]
+    first = [sum(n.op_type == "Conv" for a in graph.node for b in a.attribute if b.name ==
+                 "then_branch" for n in b.g.node) for graph in graphs]
+    assert first == [20 * 5, 20]  # stage 1 alone, or stages 1 to 5: 20 convolutions each
+    loaded, _ = step_from_graph(paths[0])
+    assert all(torch.equal(a, b) for a, b in zip(loaded.state_dict().values(),
+                                                 deep.state_dict().values()))
+    with pytest.raises(ValueError, match="must come before the recurrent stage 3"):
+        build_step("II", "B", recurrent_stage=3, first_frame_depth=3)
+
+
 def concatenated_step(step, features, previous):
     """One step as the paper writes it: every block on the concatenation of its inputs, the
     previous frame's features V^{t-1} kept whole. previous: None on a first frame, else

@@ -210,6 +210,17 @@ def test_model_three_with_image_mode_is_a_one_line_error_before_any_work(tmp_pat
     assert not (tmp_path / "out").exists()
 
 
+def test_a_first_frame_deeper_than_the_recurrent_stage_is_a_one_line_error(tmp_path,
+                                                                         paf_weights):
+    result = CliRunner().invoke(staf_train, [
+        "--model", "II-B", "--weights", str(paf_weights), "--data", str(SHARED_DATA),
+        "--out-dir", str(tmp_path / "out"), "--first-frame-depth", "4"])
+    assert result.exit_code == 1
+    assert result.output.strip() == ("Error: the first frame's pretrained stages 1 to 4 must "
+                                     "come before the recurrent stage 3")
+    assert not (tmp_path / "out").exists()
+
+
 def test_image_mode_runs_the_recurrent_stage_k_times_on_first_frames_only(tmp_path,
                                                                           exported_step):
     frame = read_video(SHARED_DATA / "vtest.avi", 1.0, 400, 2)

@@ -28,26 +28,30 @@ WEIGHTS_PROVENANCE = {
     "imported_with": "staf_export.weights.load_pretrained (no TensorFlow)",
 }
 
-FIRST_FRAME = {
-    "I": "all-zero state marks a first frame (state_started = 0): the TAF block then takes the "
-         "current frame's features and PAFs as the previous ones (no motion).",
-    "II": "all-zero state marks a first frame (state_started = 0): the graph runs the "
-          "pretrained shallow stage 1 on the frame and feeds its PAFs and heatmaps to the "
-          "recurrent stage as if they came from a previous frame; in Image Mode "
-          "(image_mode_iterations k > 1) the recurrent stage refines the frame k times in all, "
-          "so that a still or a video's first frame is not stage-1 quality. An ONNX If holds "
-          "stage 1 and the first k - 1 iterations, so later frames do not compute them.",
-    "III": "all-zero state marks a first frame (state_started = 0): the graph runs the "
-           "pretrained shallow stage 1 on the frame and feeds its PAFs and heatmaps to the "
-           "recurrent block as if they came from a previous frame. An ONNX If holds stage 1, "
-           "so later frames do not compute it.",
-}
+def first_frame_text(step):
+    """The card's account of what the graph does on a first frame."""
+    if step.model_type == "I":
+        return ("all-zero state marks a first frame (state_started = 0): the TAF block then "
+                "takes the current frame's features and PAFs as the previous ones (no motion).")
+    depth = step.first_frame_depth
+    stages = "the pretrained shallow stage 1" if depth == 1 else \
+        f"the pretrained stages 1 to {depth} (as Model I runs them)"
+    block = "stage" if step.model_type == "II" else "block"
+    text = (f"all-zero state marks a first frame (state_started = 0): the graph runs {stages} "
+            f"on the frame and feeds their PAFs and heatmaps to the recurrent {block} as if "
+            "they came from a previous frame")
+    if step.model_type == "II":
+        text += ("; in Image Mode (image_mode_iterations k > 1) the recurrent stage refines "
+                 "the frame k times in all")
+    return text + (". An ONNX If holds that first-frame path, so later frames do not "
+                   "compute it.")
 
 
 def build_step(model_type, topology, skeleton="COCO-18", graph_path=None,
-               image_mode_iterations=1):
-    step = StafStep(model_type, topology, SKELETONS[skeleton], recurrent_stage=RECURRENT_STAGE,
-                    image_mode_iterations=image_mode_iterations)
+               image_mode_iterations=1, recurrent_stage=RECURRENT_STAGE, first_frame_depth=1):
+    step = StafStep(model_type, topology, SKELETONS[skeleton], recurrent_stage=recurrent_stage,
+                    image_mode_iterations=image_mode_iterations,
+                    first_frame_depth=first_frame_depth)
     if graph_path is not None:
         load_pretrained(step, graph_path)
     return step.eval()
@@ -72,7 +76,8 @@ def step_from_graph(path):
                     if value["keypoints"] == card["skeleton"]["keypoints"])
     step = StafStep(card["model_type"], card["topology"], SKELETONS[skeleton],
                     recurrent_stage=card["recurrent_stage"] or RECURRENT_STAGE,
-                    image_mode_iterations=card.get("image_mode_iterations", 1))
+                    image_mode_iterations=card.get("image_mode_iterations", 1),
+                    first_frame_depth=card.get("first_frame_depth") or 1)
     stored, conv_bias = {}, {}
     graphs = [model.graph]
     while graphs:  # If branches hold the first-frame path's weights
@@ -105,7 +110,8 @@ def average_of_graphs(paths, loaded):
     training records and without measured figures, which the average has yet to earn.
     `loaded`: each path's `step_from_graph`."""
     step, card = loaded[0]
-    same = ("model_type", "topology", "skeleton", "recurrent_stage", "image_mode_iterations")
+    same = ("model_type", "topology", "skeleton", "recurrent_stage", "first_frame_depth",
+            "image_mode_iterations")
     for path, (_, other) in zip(paths[1:], loaded[1:]):
         differing = [key for key in same if other.get(key) != card.get(key)]
         if differing:
@@ -160,8 +166,9 @@ def model_card(step, weights_sha256=None, training=None):
         "taf_links": step.links,
         "taf_channels": [[2 * i, 2 * i + 1] for i in range(len(step.links))],
         "state": state_spec(step),
-        "first_frame": FIRST_FRAME[step.model_type],
+        "first_frame": first_frame_text(step),
         "recurrent_stage": None if step.model_type == "I" else step.recurrent_stage,
+        "first_frame_depth": None if step.model_type == "I" else step.first_frame_depth,
         "parameters": sum(p.numel() for p in step.parameters()),
         "weights": dict(WEIGHTS_PROVENANCE, sha256=weights_sha256),
         "training": training or {

@@ -165,13 +165,19 @@ class StafStep(nn.Module):
     """One recurrent step of Model I, II or III, with explicit state in and out."""
 
     def __init__(self, model_type, topology, skeleton, recurrent_stage=6,
-                 image_mode_iterations=1):
+                 image_mode_iterations=1, first_frame_depth=1):
         super().__init__()
         if model_type not in MODEL_TYPES:
             raise ValueError(f"unknown model type {model_type!r}; expected one of {MODEL_TYPES}")
+        if model_type != "I" and not 1 <= first_frame_depth < recurrent_stage:
+            raise ValueError(f"a first frame runs pretrained stages 1 to {first_frame_depth}, "
+                             f"which must come before the recurrent stage {recurrent_stage}")
         self.model_type, self.topology, self.skeleton = model_type, topology, skeleton
         self.links = taf_links(skeleton, topology)
         self.recurrent_stage = recurrent_stage
+        # Models II and III: a first frame runs the pretrained stages 1..first_frame_depth and
+        # hands their fields to the recurrent stage as the previous frame's.
+        self.first_frame_depth = 1 if model_type == "I" else first_frame_depth
         # Image Mode (Model II): a first frame runs the recurrent stage this many times.
         self.image_mode_iterations = image_mode_iterations if model_type == "II" else 1
         self.paf_channels = 2 * len(skeleton["limbs"])
@@ -184,6 +190,9 @@ class StafStep(nn.Module):
             CPMStage(FEATURE_CHANNELS if s == 0 else FEATURE_CHANNELS + spatial,
                      self.paf_channels, self.heatmap_channels, first=s == 0)
             for s in range(stage_count))
+        self.first_frame_stages = nn.ModuleList(
+            CPMStage(FEATURE_CHANNELS + spatial, self.paf_channels, self.heatmap_channels,
+                     first=False) for _ in range(self.first_frame_depth - 1))
         if model_type == "III":
             # psi_[L,R]: the PAF branch reads (L^{t-1}, V^t) as the pretrained stage did and
             # starts blind to the extra inputs (V^{t-1}, R^{t-1}).
@@ -264,10 +273,10 @@ class StafStep(nn.Module):
         return (heatmaps, pafs, tafs, *next_state, torch.ones_like(started))
 
     def first_frame_fields(self, features):
-        """What a first frame feeds the recurrent stage as "previous" fields: stage 1's, then
-        (Image Mode) refined by all but the last of the recurrent stage's iterations on it."""
-        stage = self.stages[0]
-        pafs, heatmaps = stage.paf(features), stage.heatmap(features)
+        """What a first frame feeds the recurrent stage as "previous" fields: those of the
+        pretrained stages 1..first_frame_depth, then (Image Mode) refined by all but the last
+        of the recurrent stage's iterations on it."""
+        pafs, heatmaps = self.pretrained_first_frame(features)
         for _ in range(self.image_mode_iterations - 1):
             pafs, heatmaps = self.recurrent(features, pafs, heatmaps)
         return pafs, heatmaps
@@ -281,11 +290,20 @@ class StafStep(nn.Module):
             start += x.shape[1]
         return shares
 
+    def pretrained_first_frame(self, features):
+        """Models II and III: the fields of the pretrained stages 1..first_frame_depth."""
+        return self.pretrained_chain([self.stages[0], *self.first_frame_stages], features)
+
     def multi_stage(self, features):
         """Model I's six stages on one frame (the pretrained network as it was)."""
-        stage = self.stages[0]
-        pafs, heatmaps = stage.paf(features), stage.heatmap(features)
-        for stage in self.stages[1:]:
+        return self.pretrained_chain(self.stages, features)
+
+    @staticmethod
+    def pretrained_chain(stages, features):
+        """CPM stages as the pretrained network runs them: the first on the features, each
+        later one on (L, K, V) of the one before."""
+        pafs, heatmaps = stages[0].paf(features), stages[0].heatmap(features)
+        for stage in stages[1:]:
             stage_input = torch.cat([pafs, heatmaps, features], dim=1)
             pafs, heatmaps = stage.paf(stage_input), stage.heatmap(stage_input)
         return pafs, heatmaps

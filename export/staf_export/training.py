@@ -54,6 +54,8 @@ class TrainingConfig:
     # The defaults are run B of docs/training/README.md, the first of the four runs whose
     # weight average is the shipped Model II-B: Image Mode and recovery augmentation are there
     # to turn on, but did not pay at this budget.
+    recurrent_stage: int = 3  # the pretrained stage the recurrent stage starts as
+    first_frame_depth: int = 1  # a first frame runs the pretrained stages 1 to this
     spatial_steps: int = 1000  # phase 1: the recurrent stage
     taf_steps: int = 200  # phase 2: the TAF block on the student's own fields
     sequence_length: int = 8
@@ -85,6 +87,9 @@ class TrainingConfig:
     max_translation: float = 50.0
 
     def __post_init__(self):
+        if not 1 <= self.first_frame_depth < self.recurrent_stage:
+            raise ValueError(f"the first frame's pretrained stages 1 to {self.first_frame_depth} "
+                             f"must come before the recurrent stage {self.recurrent_stage}")
         if self.model_type == "III" and (self.image_mode_iterations != 1 or self.image_mode_share):
             raise ValueError("Model III has no Image Mode: its first frame runs stage 1 once")
 
@@ -455,9 +460,9 @@ class StudentFrames:
         self._memories = None
 
     def first_frame_fields(self):
+        """The pretrained first-frame path (frozen), before any Image Mode iteration."""
         with torch.no_grad():
-            stage = self.step.stages[0]
-            return stage.paf(self.features), stage.heatmap(self.features)
+            return self.step.pretrained_first_frame(self.features)
 
     def recurrent(self, prev_pafs, prev_heatmaps):
         """Model II: psi_L then psi_K."""

@@ -67,21 +67,25 @@ def conv_weight_of(name):
 def pretrained_names(step):
     """PyTorch parameter name -> TF constant name (tagged with its layout) for `step`.
 
-    Model I takes all six stages. Models II and III take stage 1 (the first-frame path) and
-    stage `step.recurrent_stage` as their recurrent stage.
+    Model I takes all six stages. Models II and III take stages 1..`step.first_frame_depth`
+    (the first-frame path) and stage `step.recurrent_stage` as their recurrent stage.
     """
     names = {"backbone.conv0.weight": conv_weight_of("MobilenetV1/Conv2d_0/weights"),
              "backbone.conv0.bias": "MobilenetV1/Conv2d_0/Conv2D_bn_offset"}
     for index in range(1, 12):
         for key, value in _separable(f"MobilenetV1/Conv2d_{index}").items():
             names[f"backbone.blocks.{index - 1}.{key}"] = value
-    sources = range(1, 7) if step.model_type == "I" else (1, step.recurrent_stage)
-    for position, stage in enumerate(sources):
+    if step.model_type == "I":
+        sources = {f"stages.{s - 1}": s for s in range(1, 7)}
+    else:
+        sources = {"stages.0": 1, "stages.1": step.recurrent_stage}
+        sources |= {f"first_frame_stages.{s - 2}": s for s in range(2, step.first_frame_depth + 1)}
+    for module, stage in sources.items():
         for branch, tf_branch in (("paf", "L1"), ("heatmap", "L2")):
             for layer in range(5):
                 prefix = f"Openpose/MConv_Stage{stage}_{tf_branch}_{layer + 1}"
                 for key, value in _separable(prefix).items():
-                    names[f"stages.{position}.{branch}.layers.{layer}.{key}"] = value
+                    names[f"{module}.{branch}.layers.{layer}.{key}"] = value
     return names
 
 

@@ -1,0 +1,37 @@
+"""bench labelled's detectors: a still as a first frame, or at the last of N showings of it."""
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import SHARED_DATA
+from staf_deploy.pipeline import TrackOptions, Tracker
+
+pytest.importorskip("pycocotools")
+from bench.labelled import StafDetector  # noqa: E402
+
+MODEL_TWO = "models/staf-II-B-coco18.onnx"
+STILLS = SHARED_DATA / "labelled" / "coco"
+
+
+@pytest.fixture(scope="module")
+def stills():
+    paths = sorted(STILLS.glob("*.jpg"))[:2]
+    if len(paths) < 2:
+        pytest.skip(f"no labelled stills in {STILLS}")
+    return [cv2.imread(str(path)) for path in paths]
+
+
+def test_a_still_shown_n_times_is_scored_at_its_last_showing_from_a_fresh_state(stills):
+    options = TrackOptions(model=MODEL_TWO, provider="cpu", detect_shots=False,
+                           reidentify_by_appearance=False)
+    shown_three_times = StafDetector("II-B x3", options, showings=3)
+    shown_three_times.detect(stills[1])
+    keypoints, scores = shown_three_times.detect(stills[0])  # nothing kept from the other still
+    tracker = Tracker(options)
+    for _ in range(3):
+        expected = tracker.track_frame(stills[0]).detections
+    assert np.array_equal(scores, expected.scores)
+    assert len(keypoints) == len(expected.keypoints) > 0
+    first_frame_scores = StafDetector("II-B", options).detect(stills[0])[1]
+    assert not np.array_equal(first_frame_scores, scores)  # the recurrent state moved on

@@ -3,6 +3,7 @@ training forward pass is the exported step's, Image Mode runs on first frames, t
 
 import copy
 import json
+import re
 
 import numpy as np
 import onnx
@@ -198,26 +199,21 @@ def test_model_three_trains_both_its_losses_down(small_footage, paf_weights):
     assert step.stages[1].paf.layers[0].pointwise.weight[:, tafs_start:].abs().sum() > 0
 
 
-def test_model_three_with_image_mode_is_a_one_line_error_before_any_work(tmp_path, paf_weights):
-    with pytest.raises(ValueError, match="no Image Mode"):
-        TrainingConfig(model_type="III", image_mode_iterations=3)
+@pytest.mark.parametrize("model, config, options, message", [
+    ("III-B", {"model_type": "III", "image_mode_iterations": 3}, ["--image-mode-share", "0.25"],
+     "Model III has no Image Mode: its first frame runs stage 1 once"),
+    ("II-B", {"first_frame_depth": 4}, ["--first-frame-depth", "4"],
+     "the first frame's pretrained stages 1 to 4 must come before the recurrent stage 3")])
+def test_an_impossible_training_config_is_a_one_line_error_before_any_work(tmp_path, paf_weights,
+                                                                            model, config, options,
+                                                                            message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        TrainingConfig(**config)
     result = CliRunner().invoke(staf_train, [
-        "--model", "III-B", "--weights", str(paf_weights), "--data", str(SHARED_DATA),
-        "--out-dir", str(tmp_path / "out"), "--image-mode-share", "0.25"])
+        "--model", model, "--weights", str(paf_weights), "--data", str(SHARED_DATA),
+        "--out-dir", str(tmp_path / "out"), *options])
     assert result.exit_code == 1
-    assert result.output.strip() == ("Error: Model III has no Image Mode: its first frame runs "
-                                     "stage 1 once")
-    assert not (tmp_path / "out").exists()
-
-
-def test_a_first_frame_deeper_than_the_recurrent_stage_is_a_one_line_error(tmp_path,
-                                                                         paf_weights):
-    result = CliRunner().invoke(staf_train, [
-        "--model", "II-B", "--weights", str(paf_weights), "--data", str(SHARED_DATA),
-        "--out-dir", str(tmp_path / "out"), "--first-frame-depth", "4"])
-    assert result.exit_code == 1
-    assert result.output.strip() == ("Error: the first frame's pretrained stages 1 to 4 must "
-                                     "come before the recurrent stage 3")
+    assert result.output.strip() == f"Error: {message}"
     assert not (tmp_path / "out").exists()
 
 

@@ -161,6 +161,14 @@ class TafBlock(nn.Module):
         return self.warm_start(pafs) + self.residual.from_shares(residual_shares)
 
 
+def check_first_frame_depth(depth, recurrent_stage):
+    """Models II and III: a first frame's pretrained stages 1..depth come before the recurrent
+    stage."""
+    if not 1 <= depth < recurrent_stage:
+        raise ValueError(f"the first frame's pretrained stages 1 to {depth} must come before "
+                         f"the recurrent stage {recurrent_stage}")
+
+
 class StafStep(nn.Module):
     """One recurrent step of Model I, II or III, with explicit state in and out."""
 
@@ -169,9 +177,8 @@ class StafStep(nn.Module):
         super().__init__()
         if model_type not in MODEL_TYPES:
             raise ValueError(f"unknown model type {model_type!r}; expected one of {MODEL_TYPES}")
-        if model_type != "I" and not 1 <= first_frame_depth < recurrent_stage:
-            raise ValueError(f"a first frame runs pretrained stages 1 to {first_frame_depth}, "
-                             f"which must come before the recurrent stage {recurrent_stage}")
+        if model_type != "I":
+            check_first_frame_depth(first_frame_depth, recurrent_stage)
         self.model_type, self.topology, self.skeleton = model_type, topology, skeleton
         self.links = taf_links(skeleton, topology)
         self.recurrent_stage = recurrent_stage

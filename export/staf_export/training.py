@@ -43,7 +43,7 @@ import torch.nn.functional as F
 from staf_deploy.card import Skeleton
 from staf_deploy.poses import Decoder, DecoderOptions
 from .field_rendering import render_tafs
-from .network import FEATURE_CHANNELS, STRIDE
+from .network import FEATURE_CHANNELS, STRIDE, check_first_frame_depth
 
 
 @dataclass
@@ -87,9 +87,7 @@ class TrainingConfig:
     max_translation: float = 50.0
 
     def __post_init__(self):
-        if not 1 <= self.first_frame_depth < self.recurrent_stage:
-            raise ValueError(f"the first frame's pretrained stages 1 to {self.first_frame_depth} "
-                             f"must come before the recurrent stage {self.recurrent_stage}")
+        check_first_frame_depth(self.first_frame_depth, self.recurrent_stage)
         if self.model_type == "III" and (self.image_mode_iterations != 1 or self.image_mode_share):
             raise ValueError("Model III has no Image Mode: its first frame runs stage 1 once")
 

@@ -4,6 +4,7 @@ training forward pass is the exported step's, Image Mode runs on first frames, t
 import copy
 import json
 import re
+from dataclasses import replace
 
 import numpy as np
 import onnx
@@ -18,8 +19,8 @@ from conftest import SHARED_DATA  # noqa: E402
 from staf_cli.train import main as staf_train  # noqa: E402
 from staf_export.export import build_step, export_step, model_card  # noqa: E402
 from staf_export.training import (Labeller, StudentFrames, TrainingConfig,  # noqa: E402
-                                  Window, corrupt_state, field_loss, joint_losses,
-                                  label_frames, load_footage,
+                                  Window, corrupt_state, field_loss, held_out_losses,
+                                  joint_losses, label_frames, load_footage,
                                   make_window, match_people, move_poses, moved_footage,
                                   read_video, save_footage, similarity_path, spatial_loss,
                                   taf_loss, train)
@@ -82,6 +83,21 @@ def test_labels_have_people_and_identities(small_footage):
     assert tafs.shape == (3, 2 * len(step.links), 32, 40)
     assert tafs.abs().max().item() == pytest.approx(1, abs=1e-5)
     assert moved.tracks.shape[0] == 3 and moved.tracks.shape[1] >= 2
+
+
+def test_held_out_losses_also_run_each_clip_whole(small_footage, paf_weights):
+    """Beside windows of sequence_length frames in crops, every frame of each held-out clip on
+    its whole grid, unrolled from its first frame."""
+    config, real, _ = small_footage
+    step = build_step("II", "B", graph_path=paf_weights)
+    losses = held_out_losses(step, [real], replace(config, sequence_length=2))
+    whole = make_window(real, [0, 1, 2], (0, 0, *real.features.shape[2:]), config)
+    with torch.no_grad():
+        fields = spatial_loss(step, whole, 1, 0, 8, np.random.default_rng(0)).item()
+        tafs = taf_loss(step, whole, 1, config.taf_width, 8).item()
+    assert losses["fields_whole_clips"] == round(fields, 6)
+    assert losses["tafs_whole_clips"] == round(tafs, 6)
+    assert losses["fields"] != losses["fields_whole_clips"]
 
 
 def test_a_window_crop_moves_the_labels_with_it(small_footage):

@@ -742,21 +742,29 @@ def held_out_footage(folders, labeller):
 
 def held_out_losses(step, held_out, config, windows_per_clip=6):
     """Mean spatial loss (the card's Image Mode, no corruption) and TAF loss, over the same
-    windows of the held-out footage every time."""
+    windows of the held-out footage every time; and both over each held-out clip
+    whole, every frame on the whole grid from its first frame on, where the state has run as
+    long as it runs in use (windows of a few frames do not show a state that drifts later)."""
     rng = np.random.default_rng(config.seed + 1)
     windows = [sample_window(footage, config.sequence_length, config, rng)
                for footage in held_out for _ in range(windows_per_clip)]
-    with torch.no_grad():
+    clips = [make_window(footage, list(range(len(footage.features))),
+                         (0, 0, *footage.features.shape[2:]), config) for footage in held_out]
+
+    def losses(window):
         if step.model_type == "III":
-            spatial, tafs = zip(*[joint_losses(step, w, config.taf_width, 0, config.bptt_length,
-                                               rng) for w in windows])
-        else:
-            spatial = [spatial_loss(step, w, step.image_mode_iterations, 0, config.bptt_length,
-                                    rng) for w in windows]
-            tafs = [taf_loss(step, w, step.image_mode_iterations, config.taf_width,
-                             config.bptt_length) for w in windows]
-    return {"fields": round(float(np.mean([s.item() for s in spatial])), 6),
-            "tafs": round(float(np.mean([s.item() for s in tafs])), 6)}
+            return joint_losses(step, window, config.taf_width, 0, config.bptt_length, rng)
+        return (spatial_loss(step, window, step.image_mode_iterations, 0, config.bptt_length,
+                             rng),
+                taf_loss(step, window, step.image_mode_iterations, config.taf_width,
+                         config.bptt_length))
+
+    mean = lambda values: round(float(np.mean([value.item() for value in values])), 6)
+    with torch.no_grad():
+        (fields, tafs), (clip_fields, clip_tafs) = [zip(*map(losses, group))
+                                                    for group in (windows, clips)]
+    return {"fields": mean(fields), "tafs": mean(tafs), "fields_whole_clips": mean(clip_fields),
+            "tafs_whole_clips": mean(clip_tafs)}
 
 
 ARRAYS = ("features", "pafs", "heatmaps")

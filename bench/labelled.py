@@ -9,8 +9,9 @@ the limbs where a set's skeleton is not COCO-17. Figures per set and pooled (all
 evaluation). A first frame is where Models II and III start, not where they run: they are also
 scored at the last of N showings of each still (--showings, default 8), a video standing still,
 where their recurrent state has settled. Peers (bench/peers/: YOLO11n-pose, MoveNet MultiPose)
-run on the same images in the same run. The findings part says where the default's AP goes: keypoints not found and placed,
-people missed by size, false positives and fragments, and how well the person score ranks them.
+run on the same images in the same run. The findings part says where the default's AP goes:
+keypoints not found and placed, people missed by size, false positives and fragments, and how
+well the person score ranks them.
 
     python -m bench labelled [--models M.onnx ...] [--no-peers] [--showings N] [--record]
 

@@ -65,6 +65,9 @@ import click
               help="Models II and III: a first frame runs the pretrained stages 1 to this "
                    "before the recurrent stage, which must come after them (default 1: stage "
                    "1 only).")
+@click.option("--more-scenes", is_flag=True, default=None,
+              help="Models II and III: also train on the ten clips of shared/data/footage "
+                   "(100 frames each at most, about 368 rows; give that folder with --data).")
 @click.option("--init", "init_graph", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Start from this exported graph's weights (a Model II or III of "
               "the same type and topology) instead of the pretrained stage 3.")
@@ -75,7 +78,7 @@ import click
 def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_length, recovery,
          image_mode_iterations, image_mode_share, teacher_scale, foreground_weight,
          teacher_flip, teacher_multi_scale, teacher_targets, trained_stages, learning_rate,
-         recurrent_stage, first_frame_depth, init_graph, seed, cache):
+         recurrent_stage, first_frame_depth, more_scenes, init_graph, seed, cache):
     """Train Model II's recurrent stage (Image Mode, then Video Mode with long unrolls and
     recovery from corrupted state) and then its TAF block; or Model III's [PAF, TAF] block and
     heatmap branch together, then its TAF block. The backbone and stage 1 stay frozen.
@@ -89,7 +92,7 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
     import torch
 
     from staf_export.export import build_step, export_step, model_card, sha256_of, step_from_graph
-    from staf_export.training import (HELD_OUT, TRAINING_STILLS, TRAINING_VIDEOS, Labeller,
+    from staf_export.training import (HELD_OUT, TRAINING_STILLS, Labeller,
                                       TrainingConfig, build_dataset, describe, final_loss,
                                       held_out_footage, held_out_losses, load_footage,
                                       save_footage, train)
@@ -108,7 +111,7 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
                    "--image-mode-share": image_mode_share, "--teacher-scale": teacher_scale,
                    "--foreground-weight": foreground_weight, "--init": init_graph,
                    "--recurrent-stage": recurrent_stage,
-                   "--first-frame-depth": first_frame_depth}
+                   "--first-frame-depth": first_frame_depth, "--more-scenes": more_scenes}
         given = [name for name, value in ignored.items() if value is not None]
         if given:
             raise click.ClickException(f"{', '.join(given)}: not used in training Model I")
@@ -124,7 +127,8 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
               "image_mode_iterations": image_mode_iterations,
               "image_mode_share": image_mode_share, "teacher_scale": teacher_scale,
               "foreground_weight": foreground_weight, "learning_rate": learning_rate,
-              "recurrent_stage": recurrent_stage, "first_frame_depth": first_frame_depth}
+              "recurrent_stage": recurrent_stage, "first_frame_depth": first_frame_depth,
+              "more_scenes": more_scenes}
     try:
         config = replace(TrainingConfig(model_type=model_type, topology=topology, seed=seed),
                          **{k: v for k, v in chosen.items() if v is not None})
@@ -146,7 +150,7 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
     else:
         try:
             labeller = Labeller(build_step("I", "B", graph_path=weights), config)
-            footage = build_dataset(list(data), labeller, config, log=log)
+            footage = build_dataset(list(data), labeller, config, config.videos(), log=log)
             held_out = held_out_footage(list(data), labeller)
         except FileNotFoundError as error:
             raise click.ClickException(str(error)) from None
@@ -182,7 +186,7 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
         "text": "Trained on footage labelled by Model I (the pretrained six-stage network): its "
                 "heatmaps and PAFs are the distillation targets, its decoded poses with "
                 "identities the TAF targets. No human annotation.",
-        "data": {"videos": [list(v) for v in TRAINING_VIDEOS],
+        "data": {"videos": [list(v) for v in config.videos()],
                  "stills": [s[0] for s in TRAINING_STILLS],
                  "held_out": [h[0] for h in HELD_OUT],
                  "labelled_frames": int(sum(len(f.features) for f in footage)),

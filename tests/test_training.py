@@ -279,6 +279,8 @@ def test_a_cache_is_labelled_for_its_footage_and_teacher(monkeypatch):
     labelling = TrainingConfig().labelling()
     assert TrainingConfig(teacher_scale=1.5).labelling() != labelling
     assert TrainingConfig(spatial_steps=5).labelling() == labelling  # training, not labels
+    more = TrainingConfig(more_scenes=True)
+    assert more.labelling() != labelling and len(more.videos()) == len(training.TRAINING_VIDEOS) + 10
     monkeypatch.setattr(training, "TRAINING_VIDEOS", training.TRAINING_VIDEOS[:-1])
     assert TrainingConfig().labelling() != labelling
 

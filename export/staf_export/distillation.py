@@ -27,16 +27,10 @@ from staf_deploy.poses import Decoder
 from staf_deploy.step import NetworkStep, network_image
 from .field_rendering import render_heatmaps, render_pafs
 from .network import STRIDE
-from .training import (TRAINING_STILLS, box_mask, find_file, freeze_all_but, optimise,
-                       resample_fields, sure_poses)
+from .training import (MORE_SCENES, TRAINING_STILLS, box_mask, find_file, freeze_all_but,
+                       optimise, resample_fields, sure_poses)
 
-FOOTAGE = ("intel__one-by-one-person-detection_indoor.mp4", "mmaction2__demo_armwrestling.mp4",
-           "mmaction2__demo_skeleton_two_people_indoor.mp4",
-           "mmaction2__test_video_structuralize_basketball.mp4",
-           "mmhuman3d__single_person_demo_basketball.mp4", "mmskeleton__ta_chi_single.mp4",
-           "phalp__vid_indoor_track_single.mp4", "sam2__juggle_park_single.mp4",
-           "sports2d__demo3_runner_single.mp4", "sports2d__demo4_indoor_walk.mp4")
-DISTILLATION_VIDEOS = ("vtest.avi", "cam01.mp4") + FOOTAGE
+DISTILLATION_VIDEOS = ("vtest.avi", "cam01.mp4") + tuple(name for name, *_ in MORE_SCENES)
 DISTILLATION_HELD_OUT = ("cam02.mp4",)
 
 

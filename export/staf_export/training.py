@@ -56,6 +56,7 @@ class TrainingConfig:
     # to turn on, but did not pay at this budget.
     recurrent_stage: int = 3  # the pretrained stage the recurrent stage starts as
     first_frame_depth: int = 1  # a first frame runs the pretrained stages 1 to this
+    more_scenes: bool = False  # also train on MORE_SCENES
     spatial_steps: int = 1000  # phase 1: the recurrent stage
     taf_steps: int = 200  # phase 2: the TAF block on the student's own fields
     sequence_length: int = 8
@@ -97,8 +98,12 @@ class TrainingConfig:
         keys = ("seed", "moved_frames", "teacher_scale", "moved_per_still", "moved_per_video",
                 "label_threshold", "label_min_keypoints", "scale_range", "rotation_range",
                 "max_translation")
-        footage = [list(item) for item in TRAINING_VIDEOS + TRAINING_STILLS + HELD_OUT]
+        footage = [list(item) for item in self.videos() + TRAINING_STILLS + HELD_OUT]
         return {**{key: describe(self)[key] for key in keys}, "footage": footage}
+
+    def videos(self):
+        """The training videos: (file, scale, first frame, frames)."""
+        return TRAINING_VIDEOS + (MORE_SCENES if self.more_scenes else [])
 
 
 # -- labels ---------------------------------------------------------------------------------
@@ -367,6 +372,17 @@ TRAINING_STILLS = [("basketball1.png", 0.8), ("basketball2.png", 0.8), ("messi5.
                    ("astronaut.png", 0.6), ("grace_hopper.jpg", 0.5), ("person.jpg", 0.8),
                    ("kite.jpg", 0.4)]
 HELD_OUT = [("cam02.mp4", 0.2, 0, 100), ("singleperson_cam01.mp4", 0.2, 0, 100)]
+# The ten clips of shared/data/footage, ten other scenes, at about 368 rows (--more-scenes).
+MORE_SCENES = [("intel__one-by-one-person-detection_indoor.mp4", 0.85, 300, 100),
+               ("mmaction2__demo_armwrestling.mp4", 1.0, 0, 100),
+               ("mmaction2__demo_skeleton_two_people_indoor.mp4", 0.34, 0, 72),
+               ("mmaction2__test_video_structuralize_basketball.mp4", 1.0, 0, 100),
+               ("mmhuman3d__single_person_demo_basketball.mp4", 0.2, 0, 40),
+               ("mmskeleton__ta_chi_single.mp4", 1.0, 0, 100),
+               ("phalp__vid_indoor_track_single.mp4", 0.34, 0, 100),
+               ("sam2__juggle_park_single.mp4", 0.5, 0, 100),
+               ("sports2d__demo3_runner_single.mp4", 1.0, 0, 47),
+               ("sports2d__demo4_indoor_walk.mp4", 0.5, 0, 100)]
 
 
 def find_file(folders, name):

@@ -113,11 +113,17 @@ class StafDetector:
         return to_coco17(detections.keypoints, self.slots), detections.scores
 
 
-def staf_configurations(models):
+def plain_options():
+    """One model on the CPU provider, each image on its own: no shots, no looks."""
     from staf_deploy.pipeline import TrackOptions
+
+    return TrackOptions(provider="cpu", detect_shots=False, reidentify_by_appearance=False)
+
+
+def staf_configurations(models):
     from staf_deploy.poses import DecoderOptions
 
-    plain = TrackOptions(provider="cpu", detect_shots=False, reidentify_by_appearance=False)
+    plain = plain_options()
     default = models[0]
     configurations = [(f"{Path(m).stem} (default decoder)", replace(plain, model=m), m)
                       for m in models]
@@ -167,7 +173,7 @@ def run(args):
     detectors = [StafDetector(*configuration) for configuration in staf_configurations(args.models)]
     detectors += [detector for detector in (
         StafDetector(f"{Path(m).stem}, each still shown {args.showings} times",
-                     replace(detectors[0].tracker.options, model=m), m, args.showings)
+                     replace(plain_options(), model=m), m, args.showings)
         for m in args.models) if detector.tracker.card.model_type != "I"]
     if not args.no_peers:
         detectors += load_peers()

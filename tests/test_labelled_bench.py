@@ -1,14 +1,16 @@
 """bench labelled's detectors: a still as a first frame, or at the last of N showings of it."""
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
 
 from conftest import SHARED_DATA
-from staf_deploy.pipeline import TrackOptions, Tracker
+from staf_deploy.pipeline import Tracker
 
 pytest.importorskip("pycocotools")
-from bench.labelled import StafDetector  # noqa: E402
+from bench.labelled import StafDetector, plain_options  # noqa: E402
 
 MODEL_TWO = "models/staf-II-B-coco18.onnx"
 STILLS = SHARED_DATA / "labelled" / "coco"
@@ -23,8 +25,7 @@ def stills():
 
 
 def test_a_still_shown_n_times_is_scored_at_its_last_showing_from_a_fresh_state(stills):
-    options = TrackOptions(model=MODEL_TWO, provider="cpu", detect_shots=False,
-                           reidentify_by_appearance=False)
+    options = replace(plain_options(), model=MODEL_TWO)
     shown_three_times = StafDetector("II-B x3", options, showings=3)
     shown_three_times.detect(stills[1])
     keypoints, scores = shown_three_times.detect(stills[0])  # nothing kept from the other still

@@ -22,8 +22,8 @@ import tempfile
 from dataclasses import replace
 from pathlib import Path
 
-from bench.labelled import StafDetector, load_labelled, results_of, scores_by_set
-from staf_deploy.pipeline import TrackOptions
+from bench.labelled import (StafDetector, load_labelled, plain_options, results_of,
+                            scores_by_set)
 from staf_export.export import build_step, export_step, model_card
 
 SHOWINGS = (1, 2, 4, 8, 16)
@@ -52,7 +52,7 @@ def main():
     parser.add_argument("--models", nargs="*", default=[], type=Path)
     args = parser.parse_args()
     labelled = load_labelled()
-    options = TrackOptions(provider="cpu", detect_shots=False, reidentify_by_appearance=False)
+    options = plain_options()
     print("AP on human labels (shared/data/labelled, pooled) at the last of N showings of each "
           "still: " + ", ".join(f"N = {n}" for n in SHOWINGS))
     with tempfile.TemporaryDirectory() as folder:

@@ -121,19 +121,21 @@ def network_frames(height, width, count):
     return frames
 
 
-def step_times(networks, frames, warmup):
-    """Milliseconds per step of each NetworkStep, the networks taking turns frame by frame (so
-    that a change in the machine's load falls on all of them alike), warm-up steps left out.
+def step_times(networks, frames, warmup, turn=1):
+    """Milliseconds per step of each NetworkStep, the networks taking turns `turn` frames at a
+    time (so that a change in the machine's load falls on all of them alike; a longer turn
+    keeps a model's weights in the caches as one model alone would), warm-up steps left out.
 
     A step is the runtime's own call, as staf-track makes it: the frame into the `image` input,
     the IO-binding run with the recurrent state kept as the session's own values, the fields
     copied out. Frames already at the network input size make its resize a copy."""
     times = [[] for _ in networks]
-    for frame in frames:
+    for first in range(0, len(frames), turn):
         for network, spent in zip(networks, times):
-            start = time.perf_counter()
-            network(frame)
-            spent.append(1000 * (time.perf_counter() - start))
+            for frame in frames[first:first + turn]:
+                start = time.perf_counter()
+                network(frame)
+                spent.append(1000 * (time.perf_counter() - start))
     return [spent[warmup:] for spent in times]
 
 

@@ -8,7 +8,8 @@ writes them), scored by staf_deploy.evaluation.coco: keypoints mapped to COCO-17
 the limbs where a set's skeleton is not COCO-17. Figures per set and pooled (all sets as one
 evaluation). A first frame is where Models II and III start, not where they run: they are also
 scored at the last of N showings of each still (--showings, default 8), a video standing still,
-where their recurrent state has settled. Peers (bench/peers/: YOLO11n-pose, MoveNet MultiPose)
+where their recurrent state has settled (with a keyframe every K frames, at most K showings:
+the K + 1-th would be a first frame again). Peers (bench/peers/: YOLO11n-pose, MoveNet MultiPose)
 run on the same images in the same run. The findings part says where the default's AP goes:
 keypoints not found and placed, people missed by size, false positives and fragments, and how
 well the person score ranks them.
@@ -27,7 +28,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .common import DATA, MODELS, add_models, add_record, machine, machine_line, record, table
+from .common import DATA, MODELS, add_models, add_record, machine, machine_line, read_card, record, \
+    table
 
 TITLE = "Accuracy on human labels"
 LABELLED = DATA / "labelled"
@@ -113,6 +115,13 @@ class StafDetector:
         return to_coco17(detections.keypoints, self.slots), detections.scores
 
 
+def settled_showings(showings, keyframe_every):
+    """The showing to score a recurrent model at: the last of `showings`, or, where a keyframe
+    every K steps starts its state afresh (showing K + 1 is a first frame again), the last
+    before one, if that comes sooner: the longest its state runs on in a video."""
+    return min(showings, keyframe_every or showings)
+
+
 def plain_options():
     """One model on the CPU provider, each image on its own: no shots, no looks."""
     from staf_deploy.pipeline import TrackOptions
@@ -171,10 +180,12 @@ def run(args):
     people = sum(a["num_keypoints"] > 0 for a in labelled.annotations)
     print(f"{len(labelled.images)} images, {people} labelled people, {len(SETS)} sets")
     detectors = [StafDetector(*configuration) for configuration in staf_configurations(args.models)]
-    detectors += [detector for detector in (
-        StafDetector(f"{Path(m).stem}, each still shown {args.showings} times",
-                     replace(plain_options(), model=m), m, args.showings)
-        for m in args.models) if detector.tracker.card.model_type != "I"]
+    for model in args.models:
+        card = read_card(model)
+        if card["model_type"] != "I":
+            showings = settled_showings(args.showings, card.get("keyframe_every"))
+            detectors.append(StafDetector(f"{Path(model).stem}, each still shown {showings} times",
+                                          replace(plain_options(), model=model), model, showings))
     if not args.no_peers:
         detectors += load_peers()
     rows, records = [], {}

@@ -1,9 +1,10 @@
 """Step latency of STAF step graphs side by side, with their parameters and GFLOPs.
 
 Each model runs the same frames of the sample clip, resized to the network input, on the CPU
-provider in fp32, its recurrent state fed back, after warm-up steps; a step is NetworkStep's
+provider in fp32, its recurrent state fed back, after warm-up steps, the models taking turns
+of ten steps; a step is NetworkStep's
 call, the runtime's own path (bench/common.py's step_times). Figures: milliseconds per step
-(median and 90th percentile).
+(median, 90th percentile, and mean: a per-frame cost that counts a model's keyframes).
 
     python -m bench latency [--models M.onnx ...] [--height 368 --width 656] [--record]
 """
@@ -17,6 +18,7 @@ from .common import MODELS, add_max_frames, add_models, add_record, machine, net
     record, step_times, table
 
 TITLE = "Network step latency"
+TURN = 10  # steps a model runs before the next one's turn
 
 
 def add_arguments(parser):
@@ -68,21 +70,24 @@ def run(args):
     frames = network_frames(args.height, args.width, args.warmup + args.max_frames)
     print(f"step latency at {args.height} x {args.width} on the CPU provider, {args.max_frames} "
           f"steps after {args.warmup} warm-up")
-    print(f"{'model':<26}{'params (M)':>11}{'GFLOPs':>9}{'median ms':>11}{'p90 ms':>9}")
+    print(f"{'model':<26}{'params (M)':>11}{'GFLOPs':>9}{'median ms':>11}{'p90 ms':>9}"
+          f"{'mean ms':>9}")
+    networks = [NetworkStep(path, provider="cpu", precision="fp32", height=args.height,
+                            threads=args.threads) for path in args.models]
     rows = []
-    for path in args.models:
-        network = NetworkStep(path, provider="cpu", precision="fp32", height=args.height,
-                              threads=args.threads)
-        [times] = step_times([network], frames, args.warmup)
+    for path, network, times in zip(args.models, networks,
+                                    step_times(networks, frames, args.warmup, TURN)):
         gflops, parameters = conv_flops(path, args.height, args.width)
         row = {"model": Path(path).name, "model_type": network.card.model_type,
                "parameters": parameters, "gflops": round(gflops, 2),
                "median_ms": round(statistics.median(times), 1),
                "p90_ms": round(float(np.percentile(times, 90)), 1),
+               "mean_ms": round(statistics.mean(times), 1),
+               "keyframe_every": network.card.keyframe_every,
                "input": [args.height, args.width]}
         rows.append(row)
         print(f"{row['model']:<26}{parameters / 1e6:>11.2f}{gflops:>9.2f}"
-              f"{row['median_ms']:>11.1f}{row['p90_ms']:>9.1f}", flush=True)
+              f"{row['median_ms']:>11.1f}{row['p90_ms']:>9.1f}{row['mean_ms']:>9.1f}", flush=True)
         if args.record:
             record(Path(path), "step_latency_cpu", {**row, "timed_on": machine()})
     return {"steps": args.max_frames, "warmup": args.warmup, "rows": rows}
@@ -93,10 +98,16 @@ def section(figures, out):
     return [
         f"The network step alone on the CPU provider in fp32, at {rows[0]['input'][0]} x "
         f"{rows[0]['input'][1]}: NetworkStep's call (the runtime's IO-binding path), recurrent "
-        f"state fed back, frames of the sample clip; {figures['steps']} steps after "
-        f"{figures['warmup']} warm-up.",
+        f"state fed back, frames of the sample clip, the models taking turns of {TURN} steps; "
+        f"{figures['steps']} steps after {figures['warmup']} warm-up. GFLOPs are a later frame's: a first frame's path "
+        "(Models II and III) is inside an If and not counted. The mean counts a model's "
+        "keyframes (every K-th step, where its card sets keyframe_every K), which the median "
+        "leaves out.",
         "",
-        table(["model", "type", "parameters (M)", "GFLOPs", "median ms", "p90 ms"],
-              [[r["model"], r["model_type"], f"{r['parameters'] / 1e6:.2f}", f"{r['gflops']:.2f}",
-                f"{r['median_ms']:.1f}", f"{r['p90_ms']:.1f}"] for r in rows]),
+        table(["model", "type", "keyframe every", "parameters (M)", "GFLOPs", "median ms",
+               "p90 ms", "mean ms"],
+              [[r["model"], r["model_type"], r.get("keyframe_every") or ("-" if r["model_type"] == "I" else "never"),
+                f"{r['parameters'] / 1e6:.2f}", f"{r['gflops']:.2f}", f"{r['median_ms']:.1f}",
+                f"{r['p90_ms']:.1f}", f"{r['mean_ms']:.1f}" if "mean_ms" in r else "-"]
+               for r in rows]),
     ]

@@ -260,7 +260,11 @@ def run(video_path, output, options, *, output_format="json", render=None, start
                                         tracker.card)
         bar = tqdm(total=total, unit="frame", disable=quiet or not sys.stderr.isatty(),
                    desc=Path(video_path).name, dynamic_ncols=True)
-        frames = _checking_for_stops(prefetched(source.frames(start=start, max_frames=max_frames)))
+        # Closed on the way out, a stop included, so that the reader thread has ended before
+        # the process exits (a thread still decoding at exit can abort the process).
+        read_ahead = outputs.enter_context(contextlib.closing(
+            prefetched(source.frames(start=start, max_frames=max_frames))))
+        frames = _checking_for_stops(read_ahead)
         for frame, result in tracker.track_with_frames(frames):
             writer.write(result)
             if overlay is not None:

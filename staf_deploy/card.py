@@ -66,6 +66,9 @@ class ModelCard:
     state: tuple  # StateSpec per recurrent state tensor
     outputs: dict  # field name -> [1, channels, "H/<stride>", "W/<stride>"]
     raw: dict
+    # Models II and III: the runtime starts the state afresh every this many steps (a keyframe,
+    # as at a shot change), so that the recurrent fields cannot drift for long; None: never.
+    keyframe_every: int | None = None
 
     @classmethod
     def from_json(cls, text):
@@ -81,7 +84,8 @@ class ModelCard:
                    default_height=card["default_height"],
                    state=tuple(StateSpec(spec["input"], spec["output"], tuple(spec["shape"]))
                                for spec in card["state"]),
-                   outputs={name: list(card["outputs"][name]) for name in FIELD_NAMES}, raw=card)
+                   outputs={name: list(card["outputs"][name]) for name in FIELD_NAMES}, raw=card,
+                   keyframe_every=card.get("keyframe_every"))
 
     @property
     def model_info(self):
@@ -173,6 +177,12 @@ def check_card(card):
     for key in ("input", "output"):
         names = [spec[key] for spec in state]
         _expect(len(set(names)) == len(names), f"two 'state' entries share an {key}")
+
+    keyframe_every = card.get("keyframe_every")
+    _expect(keyframe_every is None or _is_count(keyframe_every) and keyframe_every >= 2,
+            "'keyframe_every' must be an integer of at least 2 (or absent: never)")
+    _expect(keyframe_every is None or card["model_type"] != "I",
+            "'keyframe_every' is for Models II and III (Model I keeps no fields to refresh)")
 
     # Optional: the engines that passed an accuracy check (staf_deploy.engines reads them).
     measured = card.get("measured", {})

@@ -123,7 +123,8 @@ class NetworkStep:
     Several heights are the paper's multi-scale inference: each scale keeps its own recurrent
     state, and its fields are resized to the first scale's grid and averaged. With flip, every
     height also runs on the mirror image, with its own state, and its fields, mirrored back
-    (Mirror), are averaged in too.
+    (Mirror), are averaged in too. Where the card sets keyframe_every K, each run's state
+    starts afresh on every K-th step: a keyframe, a first frame inside the video.
     """
 
     def __init__(self, model_path, provider="auto", precision="auto", height=None,
@@ -142,6 +143,7 @@ class NetworkStep:
                                                                       (False,))]
         self.mirror = Mirror(self.card) if flip else None
         self.states = [None] * len(self.runs)
+        self.steps_since_start = [0] * len(self.runs)
         self.sizes_run = set()
 
     def reset(self):
@@ -183,8 +185,13 @@ class NetworkStep:
                           f"{MAX_INPUT_ASPECT}:1: the network input is {h}x{w}, not {height} "
                           f"high, to cost no more than a {height}x{MAX_INPUT_ASPECT * height} one")
         if first:
+            self.steps_since_start[index] = 0
+        keyframe = self.card.keyframe_every and \
+            self.steps_since_start[index] % self.card.keyframe_every == 0
+        if first or keyframe:
             state = [ort.OrtValue.ortvalue_from_numpy(zeros, self.device, 0)
                      for zeros in zero_state(self.card, grid)]
+        self.steps_since_start[index] += 1
         if self.engine.provider == "openvino" and image.shape not in self.sizes_run:
             # OpenVINO's first inference at a new input size returns wrong fields for a graph
             # with an If node (Models II and III: heatmap error 0.8 against the CPU provider,

@@ -405,6 +405,10 @@ BAD_CARDS = {
     "limb past the keypoints": (edited_card(lambda c: c["skeleton"]["limbs"].append([1, 99])),
                                 "limbs"),
     "TAF channels not 2 per link": (edited_card(lambda c: c["taf_links"].pop()), "TAF"),
+    "keyframes every step": (edited_card(lambda c: c.update(keyframe_every=1)),
+                             "keyframe_every"),
+    "keyframes on Model I": (edited_card(lambda c: c.update(keyframe_every=4, model_type="I")),
+                             "Model I"),
     "engine rows not objects": (edited_card(lambda c: c.setdefault("measured", {}).update(
         engines={"rows": [1]})),
                                 "measured.engines.rows"),

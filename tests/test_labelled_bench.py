@@ -10,7 +10,7 @@ from conftest import SHARED_DATA
 from staf_deploy.pipeline import Tracker
 
 pytest.importorskip("pycocotools")
-from bench.labelled import StafDetector, plain_options  # noqa: E402
+from bench.labelled import StafDetector, plain_options, settled_showings  # noqa: E402
 
 MODEL_TWO = "models/staf-II-B-coco18.onnx"
 STILLS = SHARED_DATA / "labelled" / "coco"
@@ -36,3 +36,9 @@ def test_a_still_shown_n_times_is_scored_at_its_last_showing_from_a_fresh_state(
     assert len(keypoints) == len(expected.keypoints) > 0
     first_frame_scores = StafDetector("II-B", options).detect(stills[0])[1]
     assert not np.array_equal(first_frame_scores, scores)  # the recurrent state moved on
+
+
+@pytest.mark.parametrize("showings, keyframe_every, expected", [(8, None, 8), (8, 6, 6), (4, 6, 4)])
+def test_a_keyframed_model_is_scored_at_most_at_its_last_showing_before_a_keyframe(
+        showings, keyframe_every, expected):
+    assert settled_showings(showings, keyframe_every) == expected

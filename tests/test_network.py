@@ -267,3 +267,37 @@ def test_staf_paf_weights_stands_in_only_for_a_missing_weights_option(tmp_path, 
     result = CliRunner().invoke(staf_export, ["-o", str(tmp_path / "out.onnx")])
     assert result.exit_code == 1 and "missing.pb: no such file" in result.output, result.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.onnx"]
+
+
+def test_staf_export_builds_a_model_two_with_keyframes(tmp_path, paf_weights):
+    """--recurrent-stage, --first-frame-depth and --keyframe-every reach the graph's card;
+    --from-model keeps a graph's keyframes or sets new ones; misuses are one-line errors."""
+    def export(*arguments):
+        return CliRunner().invoke(staf_export, [str(a) for a in arguments])
+
+    def card_of(path):
+        return json.loads({p.key: p.value for p in onnx.load(path).metadata_props}[CARD_KEY])
+
+    built = tmp_path / "keyframes.onnx"
+    result = export("--model", "II", "--weights", paf_weights, "--recurrent-stage", 6,
+                    "--first-frame-depth", 5, "--keyframe-every", 6, "-o", built)
+    assert result.exit_code == 0, result.output
+    card = card_of(built)
+    assert (card["recurrent_stage"], card["first_frame_depth"], card["keyframe_every"]) == (6, 5, 6)
+    assert "stages 1 to 5" in card["first_frame"] and "Every 6 steps" in card["first_frame"]
+    again = tmp_path / "again.onnx"
+    result = export("--from-model", built, "--keyframe-every", 3, "-o", again)
+    assert result.exit_code == 0, result.output
+    card = card_of(again)
+    assert (card["first_frame_depth"], card["keyframe_every"]) == (5, 3)
+    assert "Every 3 steps" in card["first_frame"] and card["first_frame"].count("keyframe") == 1
+    for arguments, words in [
+            (["--model", "I", "--weights", paf_weights, "--keyframe-every", 4], "Models II and III"),
+            (["--model", "I", "--weights", paf_weights, "--recurrent-stage", 4], "Models II and III"),
+            (["--from-model", built, "--first-frame-depth", 2], "keeps its own"),
+            (["--model", "II", "--weights", paf_weights, "--recurrent-stage", 3,
+              "--first-frame-depth", 3], "must come before the recurrent stage 3")]:
+        result = export(*arguments, "-o", tmp_path / "bad.onnx")
+        assert result.exit_code == 1 and words in result.output, result.output
+        assert len(result.output.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["again.onnx", "keyframes.onnx"]

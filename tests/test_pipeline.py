@@ -127,6 +127,19 @@ def test_a_cut_resets_the_state_and_keeps_or_drops_the_tracklets(one_walker, kee
     assert len(tracker.poses.tracks) == (2 if keep else 1)
 
 
+def test_a_keyframe_every_k_steps_starts_the_state_afresh_and_keeps_the_tracks(tmp_path):
+    poses = walker_poses(24)
+    graph = make_step_graph(tmp_path / "keyframes.onnx", poses, keyframe_every=3)
+    tracker = Tracker(TrackOptions(model=graph, provider="cpu", height=FRAME_HW[0]))
+    results = list(tracker.track([np.full((*FRAME_HW, 3), 90, np.uint8)] * 8, fps=25.0))
+    # The playback restarts at every 3rd step: frames 0, 1, 2, 0, 1, 2, 0, 1 of the fields.
+    for index, result in enumerate(results):
+        np.testing.assert_allclose(result.people[0].keypoints[:, :2],
+                                   poses[index % 3, 0, :, :2] * oracle.STRIDE + 3.5, atol=1.5)
+    assert [[p.id for p in r.people] for r in results] == [[0]] * 8
+    assert tracker.shot_changes == 0
+
+
 @pytest.mark.parametrize("topology", ["A", "B", "C"])
 def test_flip_mirrors_the_fields_of_the_mirror_image_back_exactly(topology):
     """Mirror maps the exact fields of mirrored poses (x -> W-1-x, left and right swapped) onto

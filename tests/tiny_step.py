@@ -31,9 +31,9 @@ def save_step_graph(path, nodes, initializers, state_inputs, outputs, card_text)
     return path
 
 
-def make_step_graph(path, poses, topology="B", height=368):
+def make_step_graph(path, poses, topology="B", height=368, keyframe_every=None):
     """Write a step graph playing back the exact fields of `poses` (T, N, K, 3), on the oracle
-    grid (46 x 82: a 368 x 656 input), with a model card."""
+    grid (46 x 82: a 368 x 656 input), with a model card (with keyframe_every, if given)."""
     links = taf_links(oracle.SKELETON, topology)
     fields = list(oracle.sequence_fields(poses, links))
     nodes, initializers = [], []
@@ -65,6 +65,8 @@ def make_step_graph(path, poses, topology="B", height=368):
             "outputs": {name: [1, count, "H/8", "W/8"] for name, count in channels.items()},
             "state": [{"input": "state_frame", "output": "next_state_frame", "shape": [1, 1, "H/8", "W/8"],
                        "dtype": "float32"}]}
+    if keyframe_every is not None:
+        card["keyframe_every"] = keyframe_every
     return save_step_graph(
         path, nodes, initializers,
         [helper.make_tensor_value_info("state_frame", TensorProto.FLOAT, state_grid)],

@@ -146,9 +146,11 @@ def state_spec(step):
     return state
 
 
-def model_card(step, weights_sha256=None, training=None):
+def model_card(step, weights_sha256=None, training=None, keyframe_every=None):
+    """The card of a freshly built step; keyframe_every (Models II and III) is written only
+    when given."""
     grid = ["H/8", "W/8"]
-    return {
+    card = {
         "format": CARD_FORMAT,
         "name": f"staf-{step.model_type}-{step.topology}-{model_slug(step.skeleton['name'])}",
         "model_type": step.model_type,
@@ -182,6 +184,19 @@ def model_card(step, weights_sha256=None, training=None):
                        "yet trained on video either."),
         },
     }
+    return with_keyframes(step, card, keyframe_every) if keyframe_every else card
+
+
+def with_keyframes(step, card, keyframe_every):
+    """`card` with keyframe_every set, its first_frame text saying what that does."""
+    if step.model_type == "I":
+        raise ValueError("keyframes are for Models II and III (Model I keeps no fields to "
+                         "refresh)")
+    return dict(card, keyframe_every=keyframe_every,
+                first_frame=first_frame_text(step) + (
+                    f" Every {keyframe_every} steps the runtime makes a keyframe: it zeroes "
+                    "the state, so the graph takes its first-frame path again, and the TAF "
+                    "block sees no previous frame, as on a first frame."))
 
 
 def sha256_of(path):

@@ -201,6 +201,17 @@ def pseudo_ground_truth(chosen, model=GT_MODEL):
     return list(tracker.track(kept_frames(chosen))), tracker.card
 
 
+def track_and_score(options, chosen, step=1):
+    """([FrameResult], figures): a Tracker with TrackOptions `options` on every `step`-th
+    frame of the clip, and `score` of its results against the clip's pseudo-ground-truth."""
+    from staf_deploy.pipeline import Tracker
+    from staf_deploy.video import open_video
+
+    gt_results, card = pseudo_ground_truth(chosen)
+    results = list(Tracker(options).track(kept_frames(chosen, step)))
+    return results, score(gt_results, results, open_video(chosen.path).info(), card)
+
+
 def ground_truth_row(chosen, results, model=GT_MODEL):
     return {"clip": chosen.name, "frames": len(results), "model": Path(model).name,
             "height": chosen.gt_height,

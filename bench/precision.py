@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from .common import GT_MODEL, MODELS, add_max_frames, add_models, add_record, clip, \
-    ground_truth_row, kept_frames, pseudo_ground_truth, record_engine_rows, score, table
+    ground_truth_row, kept_frames, pseudo_ground_truth, record_engine_rows, table, \
+    track_and_score
 
 TITLE = "Engine accuracy"
 FIELD_CLIPS = ("vtest.avi", "cam01.mp4", "cam02.mp4")
@@ -77,13 +78,11 @@ def field_error(reference, tested):
                         for n, es in by_field.items()}}
 
 
-def tracking(model, engine, chosen, gt_results, gt_card):
-    from staf_deploy.pipeline import Tracker, TrackOptions
-    from staf_deploy.video import open_video
+def tracking(model, engine, chosen):
+    from staf_deploy.pipeline import TrackOptions
 
-    tracker = Tracker(TrackOptions(model=model, provider=engine[0], precision=engine[1]))
-    results = list(tracker.track(kept_frames(chosen)))
-    figures = score(gt_results, results, open_video(chosen.path).info(), gt_card)
+    _, figures = track_and_score(TrackOptions(model=model, provider=engine[0],
+                                              precision=engine[1]), chosen)
     return {key: figures[key] for key in ("ap", "mota", "id_switches", "tracks")}
 
 
@@ -95,8 +94,8 @@ def check(model, ground_truths, field_frames):
         row = {"provider": engine[0], "precision": engine[1],
                "field_error": field_error(reference_fields,
                                           clip_fields(model, engine, field_frames)),
-               "tracking": {name: tracking(model, engine, chosen, *truth)
-                            for name, (chosen, *truth) in ground_truths.items()}}
+               "tracking": {name: tracking(model, engine, chosen)
+                            for name, (chosen, _, _) in ground_truths.items()}}
         rows.append(row)
         print_row(Path(model).name, row)
     reference = next(r for r in rows if (r["provider"], r["precision"]) == REFERENCE)

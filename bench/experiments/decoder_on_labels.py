@@ -29,11 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.common import clip, default_model, kept_frames, pseudo_ground_truth, score
+from bench.common import clip, default_model, track_and_score
 from bench.labelled import StafDetector, load_labelled, results_of, scores_by_set
-from staf_deploy.pipeline import Tracker, TrackOptions
+from staf_deploy.pipeline import TrackOptions
 from staf_deploy.poses import DecoderOptions
-from staf_deploy.video import open_video
 
 
 CLIPS = ("cam02.mp4", "vtest.avi")
@@ -61,8 +60,6 @@ def main():
     args = parser.parse_args()
     labelled = load_labelled()
     clips = {name: clip(name) for name in CLIPS}
-    ground_truths = {name: pseudo_ground_truth(chosen) for name, chosen in clips.items()}
-    video_infos = {name: open_video(chosen.path).info() for name, chosen in clips.items()}
     rows = []
     print(f"{'variant':<46}{'AP':>6}{'AP50':>6}{'AR':>6}" + "".join(
         f" | {name[:5]} {'AP':>5}{'MOTA':>6}{'IDsw':>5}{'ppl':>5}" for name in CLIPS))
@@ -71,9 +68,8 @@ def main():
         results, _ = results_of(StafDetector(name, stills), labelled.images)
         row = {"variant": name, "labelled": scores_by_set(labelled, results)["pooled"]}
         for clip_name, chosen in clips.items():
-            tracked = list(Tracker(options).track(kept_frames(chosen)))
-            gt_results, gt_card = ground_truths[clip_name]
-            row[clip_name] = {**score(gt_results, tracked, video_infos[clip_name], gt_card),
+            tracked, figures = track_and_score(options, chosen)
+            row[clip_name] = {**figures,
                               "detections_per_frame": float(np.mean(
                                   [len(r.detections.scores) for r in tracked]))}
         rows.append(row)

@@ -25,7 +25,7 @@ import tempfile
 from dataclasses import replace
 from pathlib import Path
 
-from bench.common import DATA, MODELS, Clip, pseudo_ground_truth, score
+from bench.common import DATA, MODELS, Clip, track_and_score
 from bench.labelled import StafDetector, load_labelled, plain_options, results_of, scores_by_set
 from staf_export.export import build_step, export_step, model_card, with_keyframes
 from staf_export.training import MORE_SCENES
@@ -51,16 +51,12 @@ def held_out_clips():
 
 def pooled_video_scores(model, clips, step):
     """Each clip's AP and MOTA averaged over the clips by frames, and the id switches summed."""
-    from bench.common import kept_frames
-    from staf_deploy.pipeline import Tracker, TrackOptions
-    from staf_deploy.video import open_video
+    from staf_deploy.pipeline import TrackOptions
 
     totals = {"frames": 0, "ap": 0.0, "mota": 0.0, "id_switches": 0}
     for chosen in clips:
-        gt_results, card = pseudo_ground_truth(chosen)
-        tracker = Tracker(TrackOptions(model=model, provider="cpu"))
-        results = [result for _, result in tracker.track_with_frames(kept_frames(chosen, step))]
-        figures = score(gt_results, results, open_video(chosen.path).info(), card)
+        results, figures = track_and_score(TrackOptions(model=model, provider="cpu"), chosen,
+                                           step)
         weight = len(results)
         totals["frames"] += weight
         totals["ap"] += weight * figures["ap"]

@@ -18,10 +18,9 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from bench.common import MODELS, clip, kept_frames, pseudo_ground_truth, score
+from bench.common import MODELS, clip, track_and_score
 from bench.labelled import StafDetector, load_labelled, results_of, scores_by_set
-from staf_deploy.pipeline import Tracker, TrackOptions
-from staf_deploy.video import open_video
+from staf_deploy.pipeline import TrackOptions
 
 
 def main():
@@ -31,8 +30,6 @@ def main():
     args = parser.parse_args()
     labelled = load_labelled()
     cam02 = clip("cam02.mp4")
-    gt_results, card = pseudo_ground_truth(cam02)
-    video_info = open_video(cam02.path).info()
     rows = []
     print(f"{'model':<52}{'AP':>6}{'AP50':>6}{'AR':>6} | cam02 {'AP':>5}{'MOTA':>6}{'IDsw':>5}")
     for model in [MODELS[0], *args.models]:
@@ -41,8 +38,7 @@ def main():
             stills = replace(options, detect_shots=False, reidentify_by_appearance=False)
             results, _ = results_of(StafDetector(str(model), stills), labelled.images)
             figures = scores_by_set(labelled, results)
-            tracked = list(Tracker(options).track(kept_frames(cam02)))
-            tracking = score(gt_results, tracked, video_info, card)
+            _, tracking = track_and_score(options, cam02)
             name = f"{model.parent.name}/{model.name}" + (" --flip" if flip else "")
             rows.append({"model": name, "flip": flip, "labelled": figures, "cam02": tracking})
             pooled = figures["pooled"]

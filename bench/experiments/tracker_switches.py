@@ -18,9 +18,8 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from bench.common import clip, default_model, kept_frames, pseudo_ground_truth, score
-from staf_deploy.pipeline import Tracker, TrackOptions
-from staf_deploy.video import open_video
+from bench.common import clip, default_model, track_and_score
+from staf_deploy.pipeline import TrackOptions
 
 
 def variants():
@@ -55,13 +54,9 @@ def main():
     print(f"{'clip':<11}{'variant':<50}{'MOTA':>6}{'IDsw':>6}{'tracks':>7}")
     for name in args.clips:
         chosen = clip(name)
-        video_info = open_video(chosen.path).info()
-        gt_results, card = pseudo_ground_truth(chosen)
         for variant, options in variants().items():
-            tracker = Tracker(replace(options, model=args.model, provider="cpu",
-                                      height=args.height))
-            results = list(tracker.track(kept_frames(chosen)))
-            figures = score(gt_results, results, video_info, card)
+            _, figures = track_and_score(replace(options, model=args.model, provider="cpu",
+                                                 height=args.height), chosen)
             rows.append({"clip": name, "variant": variant, **figures})
             print(f"{name:<11}{variant:<50}{figures['mota']:>6.1f}"
                   f"{figures['id_switches']:>6}{figures['tracks']:>7}")

@@ -219,8 +219,10 @@ def export_step(step, path, card, example_height=DEFAULT_HEIGHT, example_width=4
                "state": tuple([grid] * (len(names) - 1) + [None])}
     input_names = ["image"] + [f"state_{n}" for n in names]
     output_names = ["heatmaps", "pafs", "tafs"] + [f"next_state_{n}" for n in names]
-    # The exporter narrates every pass on stdout and warns about torchvision; keep it quiet.
-    logging.getLogger("torch.onnx").setLevel(logging.ERROR)
+    # The exporter narrates every pass on stdout and warns about torchvision and about the
+    # `started` output it may not deduplicate; keep it quiet.
+    for logger in ("torch.onnx", "onnx_ir"):
+        logging.getLogger(logger).setLevel(logging.ERROR)
     with torch.no_grad(), warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
         warnings.simplefilter("ignore")
         program = torch.onnx.export(step, (image, *state), dynamo=True, opset_version=OPSET,

@@ -115,6 +115,20 @@ class StafDetector:
         return to_coco17(detections.keypoints, self.slots), detections.scores
 
 
+def pooled_ap_by_showings(labelled, model, showings):
+    """The pooled AP of `model` (plain_options) at the last of each count of showings in
+    `showings`; for Model I, which keeps no fields from frame to frame, the first count only."""
+    figures = []
+    for count in showings:
+        detector = StafDetector(str(model), replace(plain_options(), model=str(model)),
+                                showings=count)
+        results, _ = results_of(detector, labelled.images)
+        figures.append(scores_by_set(labelled, results)["pooled"]["AP"])
+        if detector.tracker.card.model_type == "I":
+            break
+    return figures
+
+
 def settled_showings(showings, keyframe_every):
     """The showing to score a recurrent model at: the last of `showings`, or, where a keyframe
     every K steps starts its state afresh (showing K + 1 is a first frame again), the last

@@ -42,3 +42,17 @@ def test_a_still_shown_n_times_is_scored_at_its_last_showing_from_a_fresh_state(
 def test_a_keyframed_model_is_scored_at_most_at_its_last_showing_before_a_keyframe(
         showings, keyframe_every, expected):
     assert settled_showings(showings, keyframe_every) == expected
+
+
+def test_model_one_is_scored_at_one_showing_only_and_model_two_at_each():
+    from bench.labelled import Labelled, load_labelled, pooled_ap_by_showings
+
+    labelled = load_labelled()
+    images = [image for image in labelled.images if image["set"] == "coco"][:2]
+    if len(images) < 2:
+        pytest.skip("no labelled coco stills")
+    ids = {image["id"] for image in images}
+    two = Labelled(images, [a for a in labelled.annotations if a["image_id"] in ids])
+    assert len(pooled_ap_by_showings(two, "models/staf-I-B-coco18.onnx", [1, 3])) == 1
+    figures = pooled_ap_by_showings(two, MODEL_TWO, [1, 3])
+    assert len(figures) == 2 and figures[0] > 0.0  # people found and scored on a first frame

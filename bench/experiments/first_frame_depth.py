@@ -19,11 +19,9 @@ structure holds its first frame's AP over 16 showings.
 
 import argparse
 import tempfile
-from dataclasses import replace
 from pathlib import Path
 
-from bench.labelled import (StafDetector, load_labelled, plain_options, results_of,
-                            scores_by_set)
+from bench.labelled import load_labelled, pooled_ap_by_showings
 from staf_export.export import build_step, export_step, model_card
 
 SHOWINGS = (1, 2, 4, 8, 16)
@@ -52,21 +50,13 @@ def main():
     parser.add_argument("--models", nargs="*", default=[], type=Path)
     args = parser.parse_args()
     labelled = load_labelled()
-    options = plain_options()
     print("AP on human labels (shared/data/labelled, pooled) at the last of N showings of each "
           "still: " + ", ".join(f"N = {n}" for n in SHOWINGS))
     with tempfile.TemporaryDirectory() as folder:
         graphs = pretrained_graphs(args.weights, Path(folder))
         graphs |= {path.stem: path for path in args.models}
         for name, path in graphs.items():
-            figures = []
-            for showings in SHOWINGS:
-                detector = StafDetector(name, replace(options, model=str(path)),
-                                        showings=showings)
-                results, _ = results_of(detector, labelled.images)
-                figures.append(scores_by_set(labelled, results)["pooled"]["AP"])
-                if detector.tracker.card.model_type == "I":
-                    break  # Model I keeps no fields from frame to frame
+            figures = pooled_ap_by_showings(labelled, path, SHOWINGS)
             print(f"{name:<72}" + "".join(f"{ap:6.1f}" for ap in figures), flush=True)
 
 

@@ -22,11 +22,10 @@ with a keyframe every K frames for each K given (`staf-export --keyframe-every K
 
 import argparse
 import tempfile
-from dataclasses import replace
 from pathlib import Path
 
 from bench.common import DATA, MODELS, Clip, track_and_score
-from bench.labelled import StafDetector, load_labelled, plain_options, results_of, scores_by_set
+from bench.labelled import load_labelled, pooled_ap_by_showings
 from staf_export.export import build_step, export_step, model_card, with_keyframes
 from staf_export.training import MORE_SCENES
 
@@ -83,14 +82,7 @@ def main():
               "N = " + ", ".join(map(str, SHOWINGS)))
         for name, path in [("II-B 5-6, no keyframes", graphs[None]), *(
                 (m.stem, m) for m in args.models)]:
-            figures = []
-            for showings in SHOWINGS:
-                detector = StafDetector(name, replace(plain_options(), model=str(path)),
-                                        showings=showings)
-                results, _ = results_of(detector, labelled.images)
-                figures.append(scores_by_set(labelled, results)["pooled"]["AP"])
-                if detector.tracker.card.model_type == "I":
-                    break  # Model I keeps no fields from frame to frame
+            figures = pooled_ap_by_showings(labelled, path, SHOWINGS)
             print(f"{name:<40}" + "".join(f"{ap:6.1f}" for ap in figures), flush=True)
 
         clips = held_out_clips()

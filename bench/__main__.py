@@ -4,6 +4,7 @@
     python -m bench e2e         staf-track's pipeline per model, split into its stages
     python -m bench decoder     decoder + tracker against the number of people (oracle fields)
     python -m bench framerate   tracking accuracy against frame rate: STAF and two baselines
+    python -m bench heldout     tracking on eleven held-out scenes, per model
     python -m bench memory      peak memory of a long run, and whether it grows
     python -m bench live        latency and dropped frames on a served live stream (ffmpeg)
     python -m bench engines     speed of each model x engine x precision (what `auto` ranks)

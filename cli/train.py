@@ -92,10 +92,10 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
     import torch
 
     from staf_export.export import build_step, export_step, model_card, sha256_of, step_from_graph
-    from staf_export.training import (HELD_OUT, TRAINING_STILLS, Labeller,
-                                      TrainingConfig, build_dataset, describe, final_loss,
-                                      held_out_footage, held_out_losses, load_footage,
-                                      save_footage, train)
+    from staf_export.footage import HELD_OUT, TRAINING_STILLS
+    from staf_export.training import (Labeller, TrainingConfig, build_dataset, describe,
+                                      final_loss, held_out_footage, held_out_losses,
+                                      load_footage, save_footage, train)
 
     model_type, _, topology = model.partition("-")
     if model_type not in ("I", "II", "III") or topology not in ("A", "B", "C"):

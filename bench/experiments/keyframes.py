@@ -8,11 +8,9 @@ with a keyframe every K frames for each K given (`staf-export --keyframe-every K
 - Human labels (bench.labelled): each still shown N = 1..8 times, scored at the last showing,
   without keyframes. With a keyframe every K frames, showing N scores as showing
   ((N - 1) mod K) + 1, so these figures give every K's phases.
-- Held-out video: every scene of staf_export.training.MORE_SCENES (not training footage of
-  the shipped Model II-B) and cam02.mp4, at the clip's frame rate and at every 2nd frame.
-  Ground truth: pseudo-ground-truth, Model I-B tracked by STAF at height 736 on every frame
-  (bench/common.py), which favours Model I-B. AP and MOTA (PoseTrack, corrected rules) are
-  each clip's, averaged over the clips weighted by their frames; id switches are summed.
+- Held-out video: the eleven clips of `python -m bench heldout` (bench/heldout.py) at their
+  frame rate and at every 2nd frame, against its pseudo-ground-truth (Model I-B at height
+  736), the row over all clips.
 - Speed: `python -m bench latency --models ...` on the exported graphs (its mean counts the
   keyframes).
 
@@ -24,14 +22,12 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from bench.common import DATA, MODELS, Clip, track_and_score
+from bench.common import MODELS
+from bench.heldout import GT_HEIGHT, held_out_clips, model_rows
 from bench.labelled import load_labelled, pooled_ap_by_showings
 from staf_export.export import build_step, export_step, model_card, with_keyframes
-from staf_export.training import MORE_SCENES
 
 SHOWINGS = range(1, 9)
-STEPS = (1, 2)
-GT_HEIGHT = 736
 
 
 def keyframe_graphs(weights, every, folder):
@@ -40,29 +36,6 @@ def keyframe_graphs(weights, every, folder):
     return {k: export_step(step, Path(folder) / f"II-B-5-6-{'kf%d' % k if k else 'never'}.onnx",
                            with_keyframes(step, model_card(step), k) if k else model_card(step))
             for k in [None, *every]}
-
-
-def held_out_clips():
-    clips = [Clip(DATA / "footage" / name, frames, GT_HEIGHT) for name, _, _, frames
-             in MORE_SCENES]
-    return clips + [Clip(DATA / "cam02.mp4", 100, GT_HEIGHT)]
-
-
-def pooled_video_scores(model, clips, step):
-    """Each clip's AP and MOTA averaged over the clips by frames, and the id switches summed."""
-    from staf_deploy.pipeline import TrackOptions
-
-    totals = {"frames": 0, "ap": 0.0, "mota": 0.0, "id_switches": 0}
-    for chosen in clips:
-        results, figures = track_and_score(TrackOptions(model=model, provider="cpu"), chosen,
-                                           step)
-        weight = len(results)
-        totals["frames"] += weight
-        totals["ap"] += weight * figures["ap"]
-        totals["mota"] += weight * figures["mota"]
-        totals["id_switches"] += figures["id_switches"]
-    return {"frames": totals["frames"], "ap": totals["ap"] / totals["frames"],
-            "mota": totals["mota"] / totals["frames"], "id_switches": totals["id_switches"]}
 
 
 def main():
@@ -92,8 +65,8 @@ def main():
         for name, path in [*((m.stem, m) for m in args.models),
                            *((f"II-B 5-6, keyframe every {k}" if k else "II-B 5-6, no keyframes",
                               graphs[k]) for k in [*args.every, None])]:
-            for step in STEPS:
-                row = pooled_video_scores(path, clips, step)
+            for step in (1, 2):
+                row = model_rows(path, clips, step)[-1]
                 print(f"{name:<40}{step:>6}{row['frames']:>7}{row['ap']:7.1f}{row['mota']:7.1f}"
                       f"{row['id_switches']:>6}", flush=True)
 

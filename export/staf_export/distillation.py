@@ -27,8 +27,8 @@ from staf_deploy.poses import Decoder
 from staf_deploy.step import NetworkStep, network_image
 from .field_rendering import render_heatmaps, render_pafs
 from .network import STRIDE
-from .training import (MORE_SCENES, TRAINING_STILLS, box_mask, find_file, freeze_all_but,
-                       optimise, resample_fields, sure_poses)
+from .footage import MORE_SCENES, TRAINING_STILLS
+from .training import box_mask, find_file, freeze_all_but, optimise, resample_fields, sure_poses
 
 DISTILLATION_VIDEOS = ("vtest.avi", "cam01.mp4") + tuple(name for name, *_ in MORE_SCENES)
 DISTILLATION_HELD_OUT = ("cam02.mp4",)

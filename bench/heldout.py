@@ -1,0 +1,104 @@
+"""Tracking on eleven held-out scenes: the ten clips of shared/data/footage and cam02.mp4.
+
+None of them is training footage of a shipped model (the shipped Models II and III trained on
+staf_export.footage.TRAINING_VIDEOS; Model I-B is the pretrained network). Each model runs on
+every frame and on every 2nd frame of each clip, up to its first 100 frames (the counts
+staf_export.footage.MORE_SCENES gives). Ground truth: pseudo-ground-truth, Model I-B
+tracked by STAF at height 736 on every frame (bench/common.py), which favours Model I-B; no
+human labels exist for these clips. Per clip: PoseTrack AP and MOTA (corrected rules) and id
+switches; over all clips: AP and MOTA averaged by frames, id switches summed.
+
+    python -m bench heldout [--models M.onnx ...] [--record]
+"""
+
+from pathlib import Path
+
+from .common import DATA, MODELS, Clip, add_models, add_record, record, table, \
+    track_and_score
+
+TITLE = "Tracking on eleven held-out scenes"
+STEPS = (1, 2)
+GT_HEIGHT = 736
+
+
+def add_arguments(parser):
+    add_models(parser, MODELS)
+    add_record(parser, "held_out_video")
+
+
+def held_out_clips():
+    from staf_export.footage import MORE_SCENES
+
+    clips = [Clip(DATA / "footage" / name, frames, GT_HEIGHT)
+             for name, _, _, frames in MORE_SCENES]
+    return clips + [Clip(DATA / "cam02.mp4", 100, GT_HEIGHT)]
+
+
+def unavailable():
+    missing = [c.name for c in held_out_clips() if not c.path.is_file()]
+    return f"missing clips in {DATA}: {', '.join(missing)}" if missing else None
+
+
+def model_rows(model, clips, step):
+    """One row per clip, then the row over all of them."""
+    from staf_deploy.pipeline import TrackOptions
+
+    rows = []
+    for chosen in clips:
+        results, figures = track_and_score(TrackOptions(model=model, provider="cpu"), chosen,
+                                           step)
+        rows.append({"clip": chosen.name, "model": Path(model).name, "step": step,
+                     "frames": len(results), **{key: figures[key] for key in
+                                                ("ap", "mota", "id_switches")}})
+    frames = sum(row["frames"] for row in rows)
+    rows.append({"clip": "all", "model": Path(model).name, "step": step, "frames": frames,
+                 "ap": sum(r["ap"] * r["frames"] for r in rows) / frames,
+                 "mota": sum(r["mota"] * r["frames"] for r in rows) / frames,
+                 "id_switches": sum(r["id_switches"] for r in rows)})
+    return rows
+
+
+def run(args):
+    clips = held_out_clips()
+    print(f"{len(clips)} held-out clips; pseudo-ground-truth Model I-B at height {GT_HEIGHT}")
+    print(f"{'clip':<52}{'model':<24}{'step':>5}{'frames':>7}{'AP':>7}{'MOTA':>8}{'IDsw':>6}")
+    rows = []
+    for model in args.models:
+        for step in STEPS:
+            for row in model_rows(model, clips, step):
+                rows.append(row)
+                print(f"{row['clip']:<52}{row['model']:<24}{step:>5}{row['frames']:>7}"
+                      f"{row['ap']:7.1f}{row['mota']:8.1f}{row['id_switches']:>6}", flush=True)
+        if args.record:
+            record(Path(model), "held_out_video", {
+                "ground_truth": f"pseudo-ground-truth: {MODELS[0].name} at height {GT_HEIGHT}",
+                "clips": [c.name for c in clips],
+                "all": [{k: round(v, 1) if isinstance(v, float) else v for k, v in r.items()}
+                        for r in rows if r["model"] == Path(model).name and r["clip"] == "all"]})
+    return {"clips": [c.name for c in clips], "rows": rows}
+
+
+def section(figures, out):
+    rows = figures["rows"]
+    return [
+        f"{len(figures['clips'])} clips no shipped model trained on: the ten of "
+        "`shared/data/footage` (up to their first 100 frames) and cam02.mp4. Each model runs "
+        "at its card's height on every frame, and on every 2nd frame (its TAFs then link frames "
+        "that far apart).",
+        "",
+        f"**Ground truth: pseudo-ground-truth**, Model I-B tracked by STAF at height {GT_HEIGHT} "
+        "on every frame, scored with `staf_deploy.evaluation`'s corrected rules; it favours "
+        "Model I-B. A clip where Model I-B at its own height disagrees with that run on many "
+        "people gives every model a low or negative MOTA: compare the rows with each other.",
+        "",
+        table(["model", "every", "frames", "AP", "MOTA", "id switches"],
+              [[r["model"], r["step"], r["frames"], f"{r['ap']:.1f}", f"{r['mota']:.1f}",
+                r["id_switches"]] for r in rows if r["clip"] == "all"]),
+        "",
+        "AP and MOTA (PoseTrack totals, %) averaged over the clips by frames; id switches summed "
+        "over the clips' 15 joints. Per clip:",
+        "",
+        table(["clip", "model", "every", "frames", "AP", "MOTA", "id switches"],
+              [[r["clip"], r["model"], r["step"], r["frames"], f"{r['ap']:.1f}",
+                f"{r['mota']:.1f}", r["id_switches"]] for r in rows if r["clip"] != "all"]),
+    ]

@@ -80,6 +80,9 @@ def run(args):
 
 def section(figures, out):
     rows = figures["rows"]
+    first = rows[0]["model"]
+    negative = [r["clip"] for r in rows
+                if (r["model"], r["step"]) == (first, 1) and r["clip"] != "all" and r["mota"] < 0]
     return [
         f"{len(figures['clips'])} clips no shipped model trained on: the ten of "
         "`shared/data/footage` (up to their first 100 frames) and cam02.mp4. Each model runs "
@@ -89,7 +92,8 @@ def section(figures, out):
         f"**Ground truth: pseudo-ground-truth**, Model I-B tracked by STAF at height {GT_HEIGHT} "
         "on every frame, scored with `staf_deploy.evaluation`'s corrected rules; it favours "
         "Model I-B. A clip where Model I-B at its own height disagrees with that run on many "
-        "people gives every model a low or negative MOTA: compare the rows with each other.",
+        "people gives every model a low or negative MOTA: compare the rows with each other. "
+        f"{first}'s MOTA is negative on {', '.join(negative) or 'none of them'}.",
         "",
         table(["model", "every", "frames", "AP", "MOTA", "id switches"],
               [[r["model"], r["step"], r["frames"], f"{r['ap']:.1f}", f"{r['mota']:.1f}",

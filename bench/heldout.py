@@ -6,14 +6,17 @@ every frame and on every 2nd frame of each clip, up to its first 100 frames (the
 staf_export.footage.MORE_SCENES gives). Ground truth: pseudo-ground-truth, Model I-B
 tracked by STAF at height 736 on every frame (bench/common.py), which favours Model I-B; no
 human labels exist for these clips. Per clip: PoseTrack AP and MOTA (corrected rules) and id
-switches; over all clips: AP and MOTA averaged by frames, id switches summed.
+switches; over all clips: AP and MOTA averaged by frames (a clip whose ground truth has no
+one, and so no AP, left out), id switches summed.
 
-    python -m bench heldout [--models M.onnx ...] [--record]
+    python -m bench heldout [--models M.onnx ...] [--max-frames N] [--record]
 """
 
+import math
+from dataclasses import replace
 from pathlib import Path
 
-from .common import DATA, MODELS, Clip, add_models, add_record, record, table, \
+from .common import DATA, MODELS, Clip, add_max_frames, add_models, add_record, record, table, \
     track_and_score
 
 TITLE = "Tracking on eleven held-out scenes"
@@ -23,15 +26,16 @@ GT_HEIGHT = 736
 
 def add_arguments(parser):
     add_models(parser, MODELS)
+    add_max_frames(parser, None, "frames per clip at most (default: up to 100, as listed)")
     add_record(parser, "held_out_video")
 
 
-def held_out_clips():
+def held_out_clips(max_frames=None):
     from staf_export.footage import MORE_SCENES
 
     clips = [Clip(DATA / "footage" / name, frames, GT_HEIGHT)
-             for name, _, _, frames in MORE_SCENES]
-    return clips + [Clip(DATA / "cam02.mp4", 100, GT_HEIGHT)]
+             for name, _, _, frames in MORE_SCENES] + [Clip(DATA / "cam02.mp4", 100, GT_HEIGHT)]
+    return [replace(c, frames=min(c.frames, max_frames or c.frames)) for c in clips]
 
 
 def unavailable():
@@ -50,16 +54,23 @@ def model_rows(model, clips, step):
         rows.append({"clip": chosen.name, "model": Path(model).name, "step": step,
                      "frames": len(results), **{key: figures[key] for key in
                                                 ("ap", "mota", "id_switches")}})
-    frames = sum(row["frames"] for row in rows)
-    rows.append({"clip": "all", "model": Path(model).name, "step": step, "frames": frames,
-                 "ap": sum(r["ap"] * r["frames"] for r in rows) / frames,
-                 "mota": sum(r["mota"] * r["frames"] for r in rows) / frames,
+    rows.append({"clip": "all", "model": Path(model).name, "step": step,
+                 "frames": sum(row["frames"] for row in rows),
+                 **{key: mean_by_frames(rows, key) for key in ("ap", "mota")},
                  "id_switches": sum(r["id_switches"] for r in rows)})
     return rows
 
 
+def mean_by_frames(rows, key):
+    """rows' `key` averaged by their frames, leaving out a clip without a figure (NaN: no
+    person in its ground truth)."""
+    scored = [row for row in rows if not math.isnan(row[key])]
+    frames = sum(row["frames"] for row in scored)
+    return sum(row[key] * row["frames"] for row in scored) / frames if frames else math.nan
+
+
 def run(args):
-    clips = held_out_clips()
+    clips = held_out_clips(args.max_frames)
     print(f"{len(clips)} held-out clips; pseudo-ground-truth Model I-B at height {GT_HEIGHT}")
     print(f"{'clip':<52}{'model':<24}{'step':>5}{'frames':>7}{'AP':>7}{'MOTA':>8}{'IDsw':>6}")
     rows = []

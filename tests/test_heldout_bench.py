@@ -21,6 +21,11 @@ def test_the_row_over_all_clips_weighs_each_clip_by_its_frames(monkeypatch):
                           "ap": 50.0, "mota": 0.0, "id_switches": 7}
 
 
+def test_a_clip_without_a_figure_is_left_out_of_the_mean():
+    rows = [{"frames": 30, "ap": 60.0}, {"frames": 10, "ap": float("nan")}]
+    assert heldout.mean_by_frames(rows, "ap") == 60.0
+
+
 def test_the_clips_are_the_ten_more_scenes_and_cam02():
     names = [clip.name for clip in heldout.held_out_clips()]
     assert len(names) == 11 and names[-1] == "cam02.mp4" and len(set(names)) == 11

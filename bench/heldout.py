@@ -2,8 +2,9 @@
 
 None of them is training footage of a shipped model (the shipped Models II and III trained on
 staf_export.footage.TRAINING_VIDEOS; Model I-B is the pretrained network). Each model runs on
-every frame and on every 2nd frame of each clip, up to its first 100 frames (the counts
-staf_export.footage.MORE_SCENES gives). Ground truth: pseudo-ground-truth, Model I-B
+every frame and on every 2nd frame of each clip, from its frame 0, up to the frame counts
+staf_export.footage.MORE_SCENES gives (100 at most; its first frames, 300 for the intel clip,
+are not used, so that clip's pseudo-ground-truth has almost no one in it). Ground truth: pseudo-ground-truth, Model I-B
 tracked by STAF at height 736 on every frame (bench/common.py), which favours Model I-B; no
 human labels exist for these clips. Per clip: PoseTrack AP and MOTA (corrected rules) and id
 switches; over all clips: AP and MOTA averaged by frames (a clip whose ground truth has no

@@ -107,26 +107,37 @@ class StafDetector:
         self.slots = slots_of(self.tracker.card.skeleton.keypoints)
 
     def detect(self, image):
+        """(COCO-17 keypoints, scores) at the last showing."""
+        *_, last = self.shown(image, [self.showings])
+        return last
+
+    def shown(self, image, counts):
+        """(COCO-17 keypoints, scores) at each showing in `counts` (ascending, at most
+        `showings`), all in one run from a fresh state."""
         from staf_deploy.coco import to_coco17
 
         self.tracker.reset()
-        for _ in range(self.showings):
+        for showing in range(1, counts[-1] + 1):
             detections = self.tracker.track_frame(image).detections
-        return to_coco17(detections.keypoints, self.slots), detections.scores
+            if showing in counts:
+                yield to_coco17(detections.keypoints, self.slots), detections.scores
 
 
 def pooled_ap_by_showings(labelled, model, showings):
     """The pooled AP of `model` (plain_options) at the last of each count of showings in
-    `showings`; for Model I, which keeps no fields from frame to frame, the first count only."""
-    figures = []
-    for count in showings:
-        detector = StafDetector(str(model), replace(plain_options(), model=str(model)),
-                                showings=count)
-        results, _ = results_of(detector, labelled.images)
-        figures.append(scores_by_set(labelled, results)["pooled"]["AP"])
-        if detector.tracker.card.model_type == "I":
-            break
-    return figures
+    `showings` (ascending), every count from one run of showings per still; for Model I, which
+    keeps no fields from frame to frame, the first count only."""
+    counts = list(showings)
+    detector = StafDetector(str(model), replace(plain_options(), model=str(model)),
+                            showings=counts[-1])
+    if detector.tracker.card.model_type == "I":
+        counts = counts[:1]
+    results = {count: [] for count in counts}
+    for image in labelled.images:
+        shown = detector.shown(cv2.imread(str(image["path"])), counts)
+        for count, (keypoints, scores) in zip(counts, shown):
+            results[count] += coco_results(image["id"], keypoints, scores)
+    return [scores_by_set(labelled, results[count])["pooled"]["AP"] for count in counts]
 
 
 def settled_showings(showings, keyframe_every):
@@ -171,9 +182,14 @@ def results_of(detector, images):
         start = time.perf_counter()
         keypoints, scores = detector.detect(frame)
         seconds += time.perf_counter() - start
-        results += [{"image_id": image["id"], "keypoints": np.asarray(k).ravel().tolist(),
-                     "score": float(s)} for k, s in zip(keypoints, scores)]
+        results += coco_results(image["id"], keypoints, scores)
     return results, seconds / len(images)
+
+
+def coco_results(image_id, keypoints, scores):
+    """COCO keypoint results: one per person."""
+    return [{"image_id": image_id, "keypoints": np.asarray(k).ravel().tolist(),
+             "score": float(s)} for k, s in zip(keypoints, scores)]
 
 
 def scores_by_set(labelled, results):

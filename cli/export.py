@@ -106,9 +106,10 @@ def main(model_type, topology, weights, from_model, image_mode_iterations, recur
             raise click.ClickException("--image-mode-iterations is for Model II only")
         step.image_mode_iterations = image_mode_iterations
     if keyframe_every is not None:
-        if step.model_type == "I":
-            raise click.ClickException("--keyframe-every is for Models II and III")
-        card = with_keyframes(step, card, keyframe_every)
+        try:
+            card = with_keyframes(step, card, keyframe_every)
+        except ValueError as error:
+            raise click.ClickException(f"--keyframe-every: {error}") from None
     try:
         export_step(step, output, card)
     except OutputError as error:

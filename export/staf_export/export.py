@@ -146,11 +146,9 @@ def state_spec(step):
     return state
 
 
-def model_card(step, weights_sha256=None, training=None, keyframe_every=None):
-    """The card of a freshly built step; keyframe_every (Models II and III) is written only
-    when given."""
+def model_card(step, weights_sha256=None, training=None):
     grid = ["H/8", "W/8"]
-    card = {
+    return {
         "format": CARD_FORMAT,
         "name": f"staf-{step.model_type}-{step.topology}-{model_slug(step.skeleton['name'])}",
         "model_type": step.model_type,
@@ -184,11 +182,11 @@ def model_card(step, weights_sha256=None, training=None, keyframe_every=None):
                        "yet trained on video either."),
         },
     }
-    return with_keyframes(step, card, keyframe_every) if keyframe_every else card
 
 
 def with_keyframes(step, card, keyframe_every):
-    """`card` with keyframe_every set, its first_frame text saying what that does."""
+    """`card` with keyframe_every set, its first_frame text saying what that does (ValueError
+    for Model I)."""
     if step.model_type == "I":
         raise ValueError("keyframes are for Models II and III (Model I keeps no fields to "
                          "refresh)")

@@ -27,8 +27,9 @@ GT_MODEL = MODELS[0]
 @dataclass(frozen=True)
 class Clip:
     path: Path
-    frames: int  # frames 0 .. frames - 1 are used
+    frames: int  # frames first .. first + frames - 1 are used
     gt_height: int  # input height of the pseudo-ground-truth run
+    first: int = 0
 
     @property
     def name(self):
@@ -181,11 +182,11 @@ def record_engine_rows(path, rows, details=None):
 
 
 def kept_frames(chosen, step=1):
-    """(index, time, frame) of every `step`-th of the clip's frames."""
+    """(index, time, frame) of every `step`-th of the clip's frames, from its first."""
     from staf_deploy.video import open_video
 
-    for index, time_, frame in open_video(chosen.path).frames(max_frames=chosen.frames):
-        if index % step == 0:
+    for index, time_, frame in open_video(chosen.path).frames(chosen.first, chosen.frames):
+        if (index - chosen.first) % step == 0:
             yield index, time_, frame
 
 

@@ -2,11 +2,10 @@
 
 None of them is training footage of a shipped model (the shipped Models II and III trained on
 staf_export.footage.TRAINING_VIDEOS; Model I-B is the pretrained network). Each model runs on
-every frame and on every 2nd frame of each clip, from its frame 0, up to the frame counts
-staf_export.footage.MORE_SCENES gives (100 at most; its first frames, 300 for the intel clip,
-are not used, so that clip's pseudo-ground-truth has almost no one in it). Ground truth: pseudo-ground-truth, Model I-B
-tracked by STAF at height 736 on every frame (bench/common.py), which favours Model I-B; no
-human labels exist for these clips. Per clip: PoseTrack AP and MOTA (corrected rules) and id
+every frame and on every 2nd frame of each clip, over the frames staf_export.footage.MORE_SCENES
+gives (100 at most; the intel clip from its frame 300, where people have come in; cam02 from
+frame 0). Ground truth: pseudo-ground-truth, Model I-B tracked by STAF at height 736 on every
+frame (bench/common.py), which favours Model I-B; no human labels exist for these clips. Per clip: PoseTrack AP and MOTA (corrected rules) and id
 switches; over all clips: AP and MOTA averaged by frames (a clip whose ground truth has no
 one, and so no AP, left out), id switches summed.
 
@@ -34,8 +33,8 @@ def add_arguments(parser):
 def held_out_clips(max_frames=None):
     from staf_export.footage import MORE_SCENES
 
-    clips = [Clip(DATA / "footage" / name, frames, GT_HEIGHT)
-             for name, _, _, frames in MORE_SCENES] + [Clip(DATA / "cam02.mp4", 100, GT_HEIGHT)]
+    clips = [Clip(DATA / "footage" / name, frames, GT_HEIGHT, first)
+             for name, _, first, frames in MORE_SCENES] + [Clip(DATA / "cam02.mp4", 100, GT_HEIGHT)]
     return [replace(c, frames=min(c.frames, max_frames or c.frames)) for c in clips]
 
 
@@ -92,12 +91,14 @@ def run(args):
 
 def section(figures, out):
     rows = figures["rows"]
+    plot(rows, out / "held_out_ap.png")
     first = rows[0]["model"]
     negative = [r["clip"] for r in rows
                 if (r["model"], r["step"]) == (first, 1) and r["clip"] != "all" and r["mota"] < 0]
     return [
         f"{len(figures['clips'])} clips no shipped model trained on: the ten of "
-        "`shared/data/footage` (up to their first 100 frames) and cam02.mp4. Each model runs "
+        "`shared/data/footage` (up to 100 frames each, the intel clip's from its frame 300, "
+        "where people have come in) and cam02.mp4. Each model runs "
         "at its card's height on every frame, and on every 2nd frame (its TAFs then link frames "
         "that far apart).",
         "",
@@ -117,4 +118,33 @@ def section(figures, out):
         table(["clip", "model", "every", "frames", "AP", "MOTA", "id switches"],
               [[r["clip"], r["model"], r["step"], r["frames"], f"{r['ap']:.1f}",
                 f"{r['mota']:.1f}", r["id_switches"]] for r in rows if r["clip"] != "all"]),
+        "",
+        "![AP per held-out clip](held_out_ap.png)",
     ]
+
+
+def plot(rows, path):
+    """AP per clip and model on every frame, as grouped horizontal bars."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    rows = [r for r in rows if r["step"] == 1]
+    clips = list(dict.fromkeys(r["clip"] for r in rows))
+    models = list(dict.fromkeys(r["model"] for r in rows))
+    height = 0.8 / len(models)
+    figure, axes = plt.subplots(figsize=(8, 1 + 0.45 * len(clips) * len(models) / 2))
+    for number, model in enumerate(models):
+        ap = {r["clip"]: r["ap"] for r in rows if r["model"] == model}
+        axes.barh(np.arange(len(clips)) + number * height, [ap[c] for c in clips], height,
+                  label=model.removesuffix(".onnx"))
+    axes.set_yticks(np.arange(len(clips)) + height * (len(models) - 1) / 2,
+                    [c.removesuffix(".mp4") for c in clips], fontsize="small")
+    axes.invert_yaxis()
+    axes.set_xlim(0, 100)
+    axes.set_xlabel(f"AP (%) against pseudo-ground-truth (Model I-B at height {GT_HEIGHT})")
+    axes.set_title("Held-out scenes, every frame")
+    axes.grid(axis="x", alpha=0.3)
+    axes.legend(loc="lower right", fontsize="small")
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)

@@ -84,10 +84,9 @@ def main(inputs, output_dir, output_format, model, provider, precision, height, 
     # onnxruntime's intra-op threads: the CPUs Ray gives each task.
     options = TrackOptions(model=model, provider=provider, precision=precision, height=height,
                            multi_scale=multi_scale, threads=cpus_per_task,
-                           stride=1 if stride == "auto" else stride)
+                           stride=stride)
     if todo:
-        records.update(_run_on_ray(todo, outputs, output_format, options, stride == "auto",
-                                   workers, cpus_per_task, gpus_per_task, address, quiet))
+        records.update(_run_on_ray(todo, outputs, output_format, options, workers, cpus_per_task, gpus_per_task, address, quiet))
     ordered = [records[video] for video in videos]
     try:
         totals = write_summary(output_dir / "summary.json", ordered)
@@ -107,7 +106,7 @@ def main(inputs, output_dir, output_format, model, provider, precision, height, 
     sys.exit(1 if totals["failed"] else 0)
 
 
-def _run_on_ray(videos, outputs, output_format, options, auto_stride, workers, cpus_per_task,
+def _run_on_ray(videos, outputs, output_format, options, workers, cpus_per_task,
                 gpus_per_task, address, quiet):
     try:
         import ray
@@ -135,8 +134,7 @@ def _run_on_ray(videos, outputs, output_format, options, auto_stride, workers, c
         while queue or pending:
             while queue and len(pending) < workers:  # a bounded number in flight
                 video = queue.pop(0)
-                pending[task.remote(video, outputs[video], output_format, options,
-                                    auto_stride)] = video
+                pending[task.remote(video, outputs[video], output_format, options)] = video
             (finished,), _ = ray.wait(list(pending), num_returns=1)
             video = pending.pop(finished)
             try:

@@ -156,16 +156,14 @@ def main(video, output, model, provider, precision, height, multi_scale, flip, s
     try:
         with _stopping_on_signals():
             options = track_options(model, provider, precision, height, multi_scale, flip,
-                                    reacquire_seconds, no_shot_detection,
-                                    stride=1 if stride == "auto" else stride)
+                                    reacquire_seconds, no_shot_detection, stride=stride)
             if live:
                 summary = run_live(video, output, options, output_format=output_format,
                                    render=render, max_frames=max_frames, duration=duration,
                                    retry_for=retry_for, quiet=quiet)
             else:
                 summary = run(video, output, options, output_format=output_format,
-                              render=render, start=start, max_frames=max_frames, quiet=quiet,
-                              auto_stride=stride == "auto")
+                              render=render, start=start, max_frames=max_frames, quiet=quiet)
     except OutputClosed:  # e.g. piped into `head`: not an error, nothing more to do
         summary = "stopped: the output was closed by its reader"
     except (ModelError, EngineError, VideoError, OutputError) as error:
@@ -230,15 +228,14 @@ def _checking_for_stops(frames):
 
 
 def run(video_path, output, options, *, output_format="json", render=None, start=0,
-        max_frames=None, quiet=False, auto_stride=False):
+        max_frames=None, quiet=False):
     """Track a video file, an image or a folder of images with a
-    staf_deploy.pipeline.TrackOptions (auto_stride: its stride is the one for the video's frame
-    rate instead); the summary line."""
+    staf_deploy.pipeline.TrackOptions; the summary line."""
     from dataclasses import replace
 
     from tqdm import tqdm
 
-    from staf_deploy.pipeline import Tracker, stride_for_fps
+    from staf_deploy.pipeline import Tracker
     from staf_deploy.prefetch import prefetched
     from staf_deploy.video import VideoError, open_source
 
@@ -246,10 +243,8 @@ def run(video_path, output, options, *, output_format="json", render=None, start
     source = open_source(video_path)
     if source.stills and render is not None:
         raise click.UsageError("--render writes a video: it needs a video, not images")
-    if source.stills and options.stride > 1:
+    if source.stills and options.stride not in (1, "auto"):
         raise click.UsageError("--stride applies to a video, not images")
-    if auto_stride and not source.stills:
-        options = replace(options, stride=stride_for_fps(source.fps))
     tracker = Tracker(replace(options, stills=source.stills))
     remaining = max(source.frame_count - start, 0) or None
     total = min(filter(None, (remaining, max_frames)), default=None)
@@ -265,7 +260,7 @@ def run(video_path, output, options, *, output_format="json", render=None, start
         read_ahead = outputs.enter_context(contextlib.closing(
             prefetched(source.frames(start=start, max_frames=max_frames))))
         frames = _checking_for_stops(read_ahead)
-        for frame, result in tracker.track_with_frames(frames):
+        for frame, result in tracker.track_with_frames(frames, source.fps):
             writer.write(result)
             if overlay is not None:
                 overlay.write(frame, result)
@@ -288,9 +283,9 @@ def run(video_path, output, options, *, output_format="json", render=None, start
              f"{frames_done} frames, {statistics.mean(people_per_frame):.1f} people per frame, "
              f"{len(tracks)} tracks")
     strided = ""
-    if not source.stills and (options.stride > 1 or auto_stride):
-        chosen = f" (auto at {source.fps:g} fps)" if auto_stride else ""
-        strided = (f"; stride {options.stride}{chosen}: the network ran on {frames_run} of "
+    if not source.stills and (tracker.stride > 1 or options.stride == "auto"):
+        chosen = f" (auto at {source.fps:g} fps)" if options.stride == "auto" else ""
+        strided = (f"; stride {tracker.stride}{chosen}: the network ran on {frames_run} of "
                    f"{frames_done} frames")
     return (f"{found}, {frames_done / elapsed:.1f} fps on {tracker.network.engine}{strided}; "
             f"wrote {output}"

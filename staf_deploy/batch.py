@@ -89,15 +89,14 @@ def _stem(name):
     return os.path.splitext(os.path.basename(path.rstrip("/")))[0] or "stream"
 
 
-def track_one(video, output, output_format, options, auto_stride=False):
-    """Track one video into `output` in `output_format` with a staf_deploy.pipeline.TrackOptions
-    (auto_stride: its stride is the one for the video's frame rate instead); a result record
-    for the summary, never an exception."""
+def track_one(video, output, output_format, options):
+    """Track one video into `output` in `output_format` with a staf_deploy.pipeline.TrackOptions;
+    a result record for the summary, never an exception."""
     started = time.perf_counter()
     record = {"input": video, "output": output, "status": "failed", "frames": 0,
               "seconds": 0.0, "fps": None, "error": None}
     try:
-        record["frames"] = _track_to(video, output, output_format, options, auto_stride)
+        record["frames"] = _track_to(video, output, output_format, options)
         record["status"] = "done"
     except Exception as error:  # noqa: BLE001 -- one video's failure must not stop the others
         record["error"] = _one_line(error)
@@ -118,17 +117,13 @@ def _one_line(error):
     return f"{type(error).__name__}: {text}" if text else type(error).__name__
 
 
-def _track_to(video, output, output_format, options, auto_stride):
-    from dataclasses import replace
-
+def _track_to(video, output, output_format, options):
     from .atomic import AtomicOutput
     from .formats import FORMATS, make_writer
-    from .pipeline import Tracker, stride_for_fps
+    from .pipeline import Tracker
     from .video import VideoError, open_video
 
     source = open_video(video)
-    if auto_stride:
-        options = replace(options, stride=stride_for_fps(source.fps))
     tracker = Tracker(options)
     card = tracker.card
     parent, name = os.path.split(os.path.abspath(output))
@@ -140,7 +135,7 @@ def _track_to(video, output, output_format, options, auto_stride):
     try:
         with make_writer(output_format, output if whole is None else whole.temp_path,
                          source.info(), card.model_info, card.raw["skeleton"]) as writer:
-            for result in tracker.track(source.frames()):
+            for result in tracker.track(source.frames(), source.fps):
                 writer.write(result)
                 frames += 1
             if frames == 0:

@@ -46,7 +46,8 @@ class TrackOptions:
     first frame: no state, no tracklets carried from the one before.
     stride: run the network on every stride-th frame only (and on the last, and on the frame
     before a cut); the frames between get the people seen on both sides, interpolated
-    (staf_deploy.interpolation), so that every frame still has its FrameResult.
+    (staf_deploy.interpolation), so that every frame still has its FrameResult. "auto": the
+    stride for the video's frame rate (stride_for_fps of the fps Tracker.track is given).
     tracker, decoder: the tracker's and the decoder's thresholds.
     """
     model: str | Path | None = None
@@ -59,14 +60,15 @@ class TrackOptions:
     detect_shots: bool = True
     reidentify_by_appearance: bool = True
     stills: bool = False
-    stride: int = 1
+    stride: int | str = 1
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
     decoder: DecoderOptions = field(default_factory=DecoderOptions)
 
     def __post_init__(self):
-        if not isinstance(self.stride, int) or self.stride < 1:
-            raise ValueError(f"stride must be a whole number of at least 1, not {self.stride!r}")
-        if self.stills and self.stride > 1:
+        if self.stride != "auto" and (not isinstance(self.stride, int) or self.stride < 1):
+            raise ValueError(f"stride must be a whole number of at least 1 or 'auto', not "
+                             f"{self.stride!r}")
+        if self.stills and self.stride not in (1, "auto"):
             raise ValueError("stride applies to a video; stills are photos of their own")
 
 
@@ -95,6 +97,7 @@ class Tracker:
             if options.reidentify_by_appearance and not options.stills else None
         self.shots = ShotChangeDetector() if options.detect_shots and not options.stills else None
         self.shot_changes = 0
+        self.stride = self.stride_for(0.0)  # the current run's, set as it starts
         self._clock = None
         self._first_of_shot = True
 
@@ -106,9 +109,17 @@ class Tracker:
         if self.shots is not None:
             self.shots.reset()
 
+    def stride_for(self, fps):
+        """The stride of a run at `fps` frames a second: the options' own, or the one for `fps`
+        where it is auto (1 for stills)."""
+        if self.options.stills:
+            return 1
+        return stride_for_fps(fps) if self.options.stride == "auto" else self.options.stride
+
     def track(self, frames, fps=0.0):
         """Yield a FrameResult per frame; frames are BGR arrays or (index, time, BGR) tuples
-        (arrays are timed at `fps`, or not at all where it is 0)."""
+        (arrays are timed at `fps`, or not at all where it is 0; `fps` also sets an auto
+        stride)."""
         for _, result in self.track_with_frames(frames, fps):
             yield result
 
@@ -120,6 +131,7 @@ class Tracker:
         Shot detection sees every frame; the frame before a cut is processed, so that nothing
         is interpolated across it, and so is the last frame."""
         self.reset()
+        self.stride = self.stride_for(fps)
         held, last = [], None  # frames since the last processed one; its FrameResult
         for position, item in enumerate(frames):
             index, time, frame = item if isinstance(item, tuple) else \
@@ -127,7 +139,7 @@ class Tracker:
             starts_shot = self._starts_shot(frame)
             if starts_shot and held:
                 last = yield from self._track_last_held(held, last)
-            if last is None or starts_shot or len(held) == self.options.stride - 1:
+            if last is None or starts_shot or len(held) == self.stride - 1:
                 last = yield from self._track_after_held(held, last, frame, index, time,
                                                          starts_shot)
             else:

@@ -29,3 +29,25 @@ def test_a_clip_without_a_figure_is_left_out_of_the_mean():
 def test_the_clips_are_the_ten_more_scenes_and_cam02():
     names = [clip.name for clip in heldout.held_out_clips()]
     assert len(names) == 11 and names[-1] == "cam02.mp4" and len(set(names)) == 11
+
+
+def test_a_clip_is_read_from_its_first_frame_and_every_step_th_counts_from_there():
+    from bench.common import SAMPLE, kept_frames
+
+    chosen = Clip(SAMPLE, 7, heldout.GT_HEIGHT, first=5)
+    assert [index for index, _, _ in kept_frames(chosen)] == list(range(5, 12))
+    assert [index for index, _, _ in kept_frames(chosen, step=2)] == [5, 7, 9, 11]
+
+
+def test_the_intel_clip_starts_where_people_have_come_in():
+    intel = next(c for c in heldout.held_out_clips() if c.name.startswith("intel"))
+    assert (intel.first, intel.frames) == (300, 100)
+
+
+def test_the_section_plots_each_clips_ap_and_links_the_plot(tmp_path):
+    rows = [{"clip": clip, "model": model, "step": step, "frames": 10, "ap": 50.0, "mota": 1.0,
+             "id_switches": 0}
+            for model in ("a.onnx", "b.onnx") for step in (1, 2) for clip in ("x.mp4", "all")]
+    lines = heldout.section({"clips": ["x.mp4"], "rows": rows}, tmp_path)
+    assert (tmp_path / "held_out_ap.png").stat().st_size > 0
+    assert "![AP per held-out clip](held_out_ap.png)" in lines

@@ -122,7 +122,23 @@ def test_stride_auto_runs_about_ten_frames_a_second_and_never_over_four():
         [1, 1, 1, 1, 2, 2, 3, 4, 4, 4]
 
 
-@pytest.mark.parametrize("stride", [0, -2, 1.5, "3"])
+def test_an_auto_stride_is_the_one_for_the_frame_rate_the_tracker_is_given(tmp_path):
+    _, graph = playback_of_processed(tmp_path, [oracle.Walker(x=20, feet_y=40, height=20,
+                                                              vx=1.0, gait=0.0)], list(range(FRAMES)))
+    tracker = Tracker(TrackOptions(model=graph, provider="cpu", height=FRAME_HW[0], stride="auto"))
+    at_60 = list(tracker.track(grey_frames(FRAMES), fps=60.0))
+    assert tracker.stride == 4 and [r.index for r in at_60 if r.network_ran] == [0, 4, 8, 10]
+    at_10 = list(tracker.track(grey_frames(FRAMES), fps=10.0))
+    assert tracker.stride == 1 and all(r.network_ran for r in at_10)
+
+
+def test_stills_take_an_auto_stride_as_one_and_refuse_any_other():
+    assert TrackOptions(stills=True, stride="auto").stride == "auto"
+    with pytest.raises(ValueError, match="stride applies to a video"):
+        TrackOptions(stills=True, stride=2)
+
+
+@pytest.mark.parametrize("stride", [0, -2, 1.5, "3", "Auto"])
 def test_track_options_take_whole_strides_of_at_least_one(stride):
     with pytest.raises(ValueError, match="stride"):
         TrackOptions(stride=stride)
@@ -163,6 +179,15 @@ def test_staf_track_writes_every_frame_and_marks_the_interpolated_ones(playback_
         ran = frame["index"] in PROCESSED
         assert frame.get("network_ran", True) == ran
         assert [p.get("interpolated", False) for p in frame["people"]] == [not ran]
+
+
+def test_staf_track_picks_the_stride_auto_gives_for_the_videos_frame_rate(playback_video,
+                                                                          tmp_path):
+    result = track_video(playback_video, tmp_path / "auto.json", "--stride", "auto")
+    assert result.exit_code == 0, result.output
+    assert "stride 2 (auto at 25 fps): the network ran on 6 of 11 frames" in result.output
+    frames = json.loads((tmp_path / "auto.json").read_text())["frames"]
+    assert [f["index"] for f in frames if f.get("network_ran", True)] == [0, 2, 4, 6, 8, 10]
 
 
 def test_every_format_says_which_people_are_interpolated(playback_video, tmp_path):

@@ -147,7 +147,9 @@ class Teacher:
         features = self.student.backbone(
             torch.from_numpy(image).permute(0, 3, 1, 2).float().contiguous())[0]
         self.network.reset()
-        fields = self.network(image[0])
+        # The teacher resizes the frame itself, as the runtime does. Its fields are on its first
+        # height's grid: the student's, or twice it with multi-scale.
+        fields = self.network(frame_bgr)
         target = np.concatenate([fields.pafs, fields.heatmaps])
         grid = tuple(features.shape[1:])
         if target.shape[1:] != grid:

@@ -15,10 +15,11 @@ what flip gains:
 
     python -m bench.experiments.faster_engine_flip [--json F]
 
-Found (docs/faster_engine_flip.json, 2026-12-17, a 2-core Xeon with AMX): bf16 with flip
-scores 35.5 on the human labels (the default 32.4) at 2 x 29 ms a frame (the default engine,
-OpenVINO fp16: 81 ms), but on vtest it tracks 4 AP and 3 MOTA below fp32 without flip, where
-fp32 with flip stays within 1; so it is not made a default.
+Found (docs/faster_engine_flip.json and .log, 2026-12-17, a 2-core Xeon with AMX): bf16 with
+flip scores 35.5 on the human labels (the default: 32.4) at 76 ms a step (the default engine,
+OpenVINO fp16: 83 ms; bf16 alone: 31 ms), and tracks better on cam02 (AP / MOTA 80.3 / 64.1
+against 77.9 / 60.4); but on vtest's small walkers it tracks 4.0 AP and 3.4 MOTA below the
+default, where fp32 with flip stays within 0.7. So it is not made a default.
 """
 
 import argparse

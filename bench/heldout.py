@@ -5,9 +5,10 @@ staf_export.footage.TRAINING_VIDEOS; Model I-B is the pretrained network). Each 
 every frame and on every 2nd frame of each clip, over the frames staf_export.footage.MORE_SCENES
 gives (100 at most; the intel clip from its frame 300, where people have come in; cam02 from
 frame 0). Ground truth: pseudo-ground-truth, Model I-B tracked by STAF at height 736 on every
-frame (bench/common.py), which favours Model I-B; no human labels exist for these clips. Per clip: PoseTrack AP and MOTA (corrected rules) and id
-switches; over all clips: AP and MOTA averaged by frames (a clip whose ground truth has no
-one, and so no AP, left out), id switches summed.
+frame (bench/common.py), which favours Model I-B; no human labels exist for these clips. Per
+clip: PoseTrack AP and MOTA (corrected rules) and id switches; over all clips: AP and MOTA
+averaged by frames (a clip whose ground truth has no one, and so no AP, left out), id switches
+summed; and a plot of each clip's AP.
 
     python -m bench heldout [--models M.onnx ...] [--max-frames N] [--record]
 """
@@ -131,13 +132,13 @@ def plot(rows, path):
     rows = [r for r in rows if r["step"] == 1]
     clips = list(dict.fromkeys(r["clip"] for r in rows))
     models = list(dict.fromkeys(r["model"] for r in rows))
-    height = 0.8 / len(models)
+    bar = 0.8 / len(models)  # the bars' thickness: a clip's models share 0.8 of its row
     figure, axes = plt.subplots(figsize=(8, 1 + 0.45 * len(clips) * len(models) / 2))
     for number, model in enumerate(models):
         ap = {r["clip"]: r["ap"] for r in rows if r["model"] == model}
-        axes.barh(np.arange(len(clips)) + number * height, [ap[c] for c in clips], height,
+        axes.barh(np.arange(len(clips)) + number * bar, [ap[c] for c in clips], bar,
                   label=model.removesuffix(".onnx"))
-    axes.set_yticks(np.arange(len(clips)) + height * (len(models) - 1) / 2,
+    axes.set_yticks(np.arange(len(clips)) + bar * (len(models) - 1) / 2,
                     [c.removesuffix(".mp4") for c in clips], fontsize="small")
     axes.invert_yaxis()
     axes.set_xlim(0, 100)

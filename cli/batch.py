@@ -86,7 +86,8 @@ def main(inputs, output_dir, output_format, model, provider, precision, height, 
                            multi_scale=multi_scale, threads=cpus_per_task,
                            stride=stride)
     if todo:
-        records.update(_run_on_ray(todo, outputs, output_format, options, workers, cpus_per_task, gpus_per_task, address, quiet))
+        records.update(_run_on_ray(todo, outputs, output_format, options, workers,
+                                   cpus_per_task, gpus_per_task, address, quiet))
     ordered = [records[video] for video in videos]
     try:
         totals = write_summary(output_dir / "summary.json", ordered)

@@ -123,8 +123,8 @@ def test_stride_auto_runs_about_ten_frames_a_second_and_never_over_four():
 
 
 def test_an_auto_stride_is_the_one_for_the_frame_rate_the_tracker_is_given(tmp_path):
-    _, graph = playback_of_processed(tmp_path, [oracle.Walker(x=20, feet_y=40, height=20,
-                                                              vx=1.0, gait=0.0)], list(range(FRAMES)))
+    walker = oracle.Walker(x=20, feet_y=40, height=20, vx=1.0, gait=0.0)
+    _, graph = playback_of_processed(tmp_path, [walker], list(range(FRAMES)))
     tracker = Tracker(TrackOptions(model=graph, provider="cpu", height=FRAME_HW[0], stride="auto"))
     at_60 = list(tracker.track(grey_frames(FRAMES), fps=60.0))
     assert tracker.stride == 4 and [r.index for r in at_60 if r.network_ran] == [0, 4, 8, 10]

@@ -28,8 +28,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .common import DATA, MODELS, add_models, add_record, machine, machine_line, read_card, record, \
-    table
+from .common import (DATA, MODELS, add_models, add_record, machine, machine_line, read_card,
+                     record, table)
 
 TITLE = "Accuracy on human labels"
 LABELLED = DATA / "labelled"

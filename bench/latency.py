@@ -99,14 +99,16 @@ def section(figures, out):
         f"The network step alone on the CPU provider in fp32, at {rows[0]['input'][0]} x "
         f"{rows[0]['input'][1]}: NetworkStep's call (the runtime's IO-binding path), recurrent "
         f"state fed back, frames of the sample clip, the models taking turns of {TURN} steps; "
-        f"{figures['steps']} steps after {figures['warmup']} warm-up. GFLOPs are a later frame's: a first frame's path "
+        f"{figures['steps']} steps after {figures['warmup']} warm-up. GFLOPs are a later "
+        "frame's: a first frame's path "
         "(Models II and III) is inside an If and not counted. The mean counts a model's "
         "keyframes (every K-th step, where its card sets keyframe_every K), which the median "
         "leaves out.",
         "",
         table(["model", "type", "keyframe every", "parameters (M)", "GFLOPs", "median ms",
                "p90 ms", "mean ms"],
-              [[r["model"], r["model_type"], r.get("keyframe_every") or ("-" if r["model_type"] == "I" else "never"),
+              [[r["model"], r["model_type"],
+                r.get("keyframe_every") or ("-" if r["model_type"] == "I" else "never"),
                 f"{r['parameters'] / 1e6:.2f}", f"{r['gflops']:.2f}", f"{r['median_ms']:.1f}",
                 f"{r['p90_ms']:.1f}", f"{r['mean_ms']:.1f}" if "mean_ms" in r else "-"]
                for r in rows]),

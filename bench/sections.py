@@ -8,7 +8,8 @@ from pathlib import Path
 # In the order `all` runs them: precision before engines, whose table shows the accuracy check
 # recorded in the cards.
 SECTIONS = {"latency": "bench.latency", "e2e": "bench.e2e", "decoder": "bench.decoder",
-            "framerate": "bench.framerate", "heldout": "bench.heldout", "memory": "bench.memory", "live": "bench.live",
+            "framerate": "bench.framerate", "heldout": "bench.heldout",
+            "memory": "bench.memory", "live": "bench.live",
             "precision": "bench.precision", "engines": "bench.engines",
             "labelled": "bench.labelled", "stride": "bench.stride", "peers": "bench.peers"}
 INTERFACE = ("TITLE", "add_arguments", "run", "section")

@@ -283,9 +283,10 @@ def run(video_path, output, options, *, output_format="json", render=None, start
              f"{frames_done} frames, {statistics.mean(people_per_frame):.1f} people per frame, "
              f"{len(tracks)} tracks")
     strided = ""
-    if not source.stills and (tracker.stride > 1 or options.stride == "auto"):
+    stride = tracker.stride_for(source.fps)
+    if not source.stills and (stride > 1 or options.stride == "auto"):
         chosen = f" (auto at {source.fps:g} fps)" if options.stride == "auto" else ""
-        strided = (f"; stride {tracker.stride}{chosen}: the network ran on {frames_run} of "
+        strided = (f"; stride {stride}{chosen}: the network ran on {frames_run} of "
                    f"{frames_done} frames")
     return (f"{found}, {frames_done / elapsed:.1f} fps on {tracker.network.engine}{strided}; "
             f"wrote {output}"

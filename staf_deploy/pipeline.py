@@ -97,7 +97,6 @@ class Tracker:
             if options.reidentify_by_appearance and not options.stills else None
         self.shots = ShotChangeDetector() if options.detect_shots and not options.stills else None
         self.shot_changes = 0
-        self.stride = self.stride_for(0.0)  # the current run's, set as it starts
         self._clock = None
         self._first_of_shot = True
 
@@ -131,7 +130,7 @@ class Tracker:
         Shot detection sees every frame; the frame before a cut is processed, so that nothing
         is interpolated across it, and so is the last frame."""
         self.reset()
-        self.stride = self.stride_for(fps)
+        stride = self.stride_for(fps)
         held, last = [], None  # frames since the last processed one; its FrameResult
         for position, item in enumerate(frames):
             index, time, frame = item if isinstance(item, tuple) else \
@@ -139,7 +138,7 @@ class Tracker:
             starts_shot = self._starts_shot(frame)
             if starts_shot and held:
                 last = yield from self._track_last_held(held, last)
-            if last is None or starts_shot or len(held) == self.stride - 1:
+            if last is None or starts_shot or len(held) == stride - 1:
                 last = yield from self._track_after_held(held, last, frame, index, time,
                                                          starts_shot)
             else:

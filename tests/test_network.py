@@ -292,8 +292,10 @@ def test_staf_export_builds_a_model_two_with_keyframes(tmp_path, paf_weights):
     assert (card["first_frame_depth"], card["keyframe_every"]) == (5, 3)
     assert "Every 3 steps" in card["first_frame"] and card["first_frame"].count("keyframe") == 1
     for arguments, words in [
-            (["--model", "I", "--weights", paf_weights, "--keyframe-every", 4], "Models II and III"),
-            (["--model", "I", "--weights", paf_weights, "--recurrent-stage", 4], "Models II and III"),
+            (["--model", "I", "--weights", paf_weights, "--keyframe-every", 4],
+             "Models II and III"),
+            (["--model", "I", "--weights", paf_weights, "--recurrent-stage", 4],
+             "Models II and III"),
             (["--from-model", built, "--first-frame-depth", 2], "keeps its own"),
             (["--model", "II", "--weights", paf_weights, "--recurrent-stage", 3,
               "--first-frame-depth", 3], "must come before the recurrent stage 3")]:

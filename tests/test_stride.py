@@ -127,13 +127,17 @@ def test_an_auto_stride_is_the_one_for_the_frame_rate_the_tracker_is_given(tmp_p
     _, graph = playback_of_processed(tmp_path, [walker], list(range(FRAMES)))
     tracker = Tracker(TrackOptions(model=graph, provider="cpu", height=FRAME_HW[0], stride="auto"))
     at_60 = list(tracker.track(grey_frames(FRAMES), fps=60.0))
-    assert tracker.stride == 4 and [r.index for r in at_60 if r.network_ran] == [0, 4, 8, 10]
+    assert tracker.stride_for(60.0) == 4
+    assert [r.index for r in at_60 if r.network_ran] == [0, 4, 8, 10]
     at_10 = list(tracker.track(grey_frames(FRAMES), fps=10.0))
-    assert tracker.stride == 1 and all(r.network_ran for r in at_10)
+    assert tracker.stride_for(10.0) == 1 and all(r.network_ran for r in at_10)
 
 
-def test_stills_take_an_auto_stride_as_one_and_refuse_any_other():
-    assert TrackOptions(stills=True, stride="auto").stride == "auto"
+def test_stills_take_an_auto_stride_as_one_and_refuse_any_other(tmp_path):
+    _, graph = playback_of_processed(tmp_path, [oracle.Walker(x=20, feet_y=40, height=20)])
+    stills = Tracker(TrackOptions(model=graph, provider="cpu", height=FRAME_HW[0], stills=True,
+                                  stride="auto"))
+    assert stills.stride_for(60.0) == 1
     with pytest.raises(ValueError, match="stride applies to a video"):
         TrackOptions(stills=True, stride=2)
 

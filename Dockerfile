@@ -18,7 +18,7 @@ ARG WITH_BATCH=0
 COPY docker/runtime-cpu.txt docker/batch.txt docker/
 RUN pip install --no-cache-dir -r docker/runtime-cpu.txt \
  && if [ "$WITH_BATCH" = 1 ]; then pip install --no-cache-dir -r docker/batch.txt; fi
-COPY pyproject.toml README.md LICENSE ./
+COPY pyproject.toml setup.py README.md LICENSE ./
 COPY staf_deploy staf_deploy
 COPY export export
 COPY cli cli
@@ -44,7 +44,7 @@ ARG WITH_BATCH=0
 COPY docker/runtime-gpu.txt docker/batch.txt docker/
 RUN pip install --no-cache-dir -r docker/runtime-gpu.txt \
  && if [ "$WITH_BATCH" = 1 ]; then pip install --no-cache-dir -r docker/batch.txt; fi
-COPY pyproject.toml README.md LICENSE ./
+COPY pyproject.toml setup.py README.md LICENSE ./
 COPY staf_deploy staf_deploy
 COPY export export
 COPY cli cli

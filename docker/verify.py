@@ -7,7 +7,9 @@ For each stage (or the ones named with --stage):
 3. its install steps, run for real: the COPY'd files are laid out in a scratch folder standing
    in for WORKDIR, and each RUN line is run there by bash, with the stage's ENV and ARG
    defaults, in a fresh venv of --python (the image's Python version) in place of /opt/venv;
-4. its ENTRYPOINT, with --help and on two frames of the sample.
+4. its ENTRYPOINT, with --help and on two frames of the sample; every console script of
+   pyproject.toml with --help (each imports its command's modules: a package missing from
+   the install fails there).
 Not checked, and cannot be here: the base images, the apt-get lines (skipped and listed), and
 the CUDA provider itself (the GPU stage's `--provider auto` falls back to the CPU here).
 
@@ -23,6 +25,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import tomllib
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -149,9 +152,12 @@ def run_stage(stage, instructions, python, with_batch, results, scratch):
         run = subprocess.run(entrypoint + extra, cwd=workdir, env=env, capture_output=True, text=True)
         check(results, f"[{stage}] ENTRYPOINT {' '.join(entrypoint + extra[:1])} ...",
               run.returncode == 0, (run.stderr.strip().splitlines() or [""])[-1])
-    if with_batch:
-        run = subprocess.run(["staf-batch", "--help"], cwd=workdir, env=env, capture_output=True)
-        check(results, f"[{stage}] staf-batch --help", run.returncode == 0)
+    scripts = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
+    for script in scripts:
+        run = subprocess.run([script, "--help"], cwd=workdir, env=env, capture_output=True,
+                             text=True)
+        check(results, f"[{stage}] {script} --help", run.returncode == 0,
+              (run.stderr.strip().splitlines() or [""])[-1])
 
 
 def main():

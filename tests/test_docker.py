@@ -8,6 +8,7 @@ import pytest
 from packaging.requirements import Requirement
 
 from conftest import REPO
+from test_packaging import BUILD_FILES, SETUP
 
 tomllib = pytest.importorskip("tomllib")  # Python 3.11 on
 
@@ -43,8 +44,11 @@ def test_every_copy_source_exists(stage):
     sources = [source for sources, _ in verify.copies(STAGES[stage]) for source in sources]
     assert sources
     assert [source for source in sources if not (REPO / source).exists()] == []
-    # pyproject's license-files must be in the image for `pip install .` to package them.
-    assert set(PROJECT.get("license-files", [])) <= set(sources)
+    # `pip install .` in the image reads these files and folders (tests/test_packaging.py
+    # builds the wheel from the same ones).
+    needed = BUILD_FILES + list(SETUP["PACKAGE_DIRS"].values())
+    assert [path for path in needed if not any(path == source or path.startswith(source + "/")
+                                               for source in sources)] == []
 
 
 @pytest.mark.parametrize("stage, swap", [("cpu", {}), ("gpu", {"onnxruntime": "onnxruntime-gpu"})])

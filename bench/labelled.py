@@ -22,27 +22,20 @@ measured.labelled (Models II and III: also under each_still_shown_N_times).
 
 import datetime
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+from staf_export import validation
+from staf_export.validation import SETS, Labelled, coco_results  # noqa: F401 (re-exported)
 
 from .common import (DATA, MODELS, add_models, add_record, machine, machine_line, read_card,
                      record, table)
 
 TITLE = "Accuracy on human labels"
 LABELLED = DATA / "labelled"
-SETS = {
-    "coco": "coco/test_coco.json",
-    "ochuman": "ochuman/test_ochuman.json",
-    "crowdpose": "crowdpose/test_crowdpose.json",
-    "posetrack18": "posetrack18/annotations/test_posetrack18_val.json",
-    "aic": "aic/test_aic.json",
-    "mhp": "mhp/test_mhp.json",
-    "exlpose": "exlpose/test_exlpose.json",
-    "jhmdb": "jhmdb/test_jhmdb_sub1.json",
-}
 COLUMNS = ("AP", "AP50", "AP75", "AR")
 
 
@@ -65,31 +58,8 @@ def add_arguments(parser):
     add_record(parser, "labelled")
 
 
-@dataclass
-class Labelled:
-    """Every set's images (ids made unique over the sets) and COCO-17 ground truth."""
-    images: list  # dicts: id, file_name, width, height, ignore_regions, path, set
-    annotations: list
-
-    def subset(self, name):
-        images = [image for image in self.images if image["set"] == name]
-        ids = {image["id"] for image in images}
-        return images, [a for a in self.annotations if a["image_id"] in ids]
-
-
 def load_labelled():
-    from staf_deploy.evaluation import coco
-
-    images, annotations = [], []
-    for number, (name, relative) in enumerate(SETS.items()):
-        set_images, set_annotations, _ = coco.read_ground_truth(LABELLED / relative)
-        unique = {image["id"]: 1000 * (number + 1) + i for i, image in enumerate(set_images)}
-        images += [image | {"id": unique[image["id"]], "set": name,
-                            "path": LABELLED / name / image["file_name"]} for image in set_images]
-        annotations += [a | {"image_id": unique[a["image_id"]]} for a in set_annotations]
-    for number, annotation in enumerate(annotations):
-        annotation["id"] = number + 1
-    return Labelled(images, annotations)
+    return validation.load_labelled(LABELLED)
 
 
 class StafDetector:
@@ -184,12 +154,6 @@ def results_of(detector, images):
         seconds += time.perf_counter() - start
         results += coco_results(image["id"], keypoints, scores)
     return results, seconds / len(images)
-
-
-def coco_results(image_id, keypoints, scores):
-    """COCO keypoint results: one per person."""
-    return [{"image_id": image_id, "keypoints": np.asarray(k).ravel().tolist(),
-             "score": float(s)} for k, s in zip(keypoints, scores)]
 
 
 def scores_by_set(labelled, results):

@@ -71,6 +71,32 @@ import click
 @click.option("--init", "init_graph", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Start from this exported graph's weights (a Model II or III of "
               "the same type and topology) instead of the pretrained stage 3.")
+@click.option("--coco", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Model I: train end to end on these human-labelled stills (a COCO keypoint "
+                   "folder with person_keypoints.json, e.g. shared/data/train/coco; every eighth "
+                   "image is held out) instead of toward its own test-time augmentation.")
+@click.option("--teacher-labels", type=click.Path(dir_okay=False, path_type=Path),
+              multiple=True, help="With --coco: the teacher's cached labels (python -m "
+              "staf_export.teacher), of the --coco images and of photos to pseudo-label; "
+              "repeat for several files. Its boxes mask people nobody labelled.")
+@click.option("--pseudo-labels", is_flag=True,
+              help="With --coco: people that no human label covers are labelled by the "
+                   "teacher where it is sure, not masked.")
+@click.option("--teacher-share", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+              help="With --coco: share of the samples drawn from photos the teacher alone "
+                   "labelled (those of --teacher-labels outside the --coco folder).")
+@click.option("--backbone-rate", type=click.FloatRange(0), default=None,
+              help="With --coco: the backbone's Adam rate once it joins (default 5e-6; 0 "
+                   "keeps it frozen).")
+@click.option("--l2-sp", type=click.FloatRange(0), default=None,
+              help="With --coco: weight of the squared distance to the pretrained weights "
+                   "(default 0).")
+@click.option("--distillation", type=click.FloatRange(0), default=None,
+              help="With --coco: weight of the L2 to the pretrained network's own fields on "
+                   "each crop (default 0).")
+@click.option("--labelled", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="With --coco: also early-stop on these human-labelled sets (shared/data/"
+                   "labelled), never trained on.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--cache", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Keep the labelled footage in this folder and reuse it when it was labelled "
@@ -78,14 +104,21 @@ import click
 def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_length, recovery,
          image_mode_iterations, image_mode_share, teacher_scale, foreground_weight,
          teacher_flip, teacher_multi_scale, teacher_targets, trained_stages, learning_rate,
-         recurrent_stage, first_frame_depth, more_scenes, init_graph, seed, cache):
+         recurrent_stage, first_frame_depth, more_scenes, init_graph, coco, teacher_labels,
+         pseudo_labels, teacher_share, backbone_rate, l2_sp, distillation, labelled, seed,
+         cache):
     """Train Model II's recurrent stage (Image Mode, then Video Mode with long unrolls and
     recovery from corrupted state) and then its TAF block; or Model III's [PAF, TAF] block and
     heatmap branch together, then its TAF block. The backbone and stage 1 stay frozen.
 
-    Model I: its six stages learn to give in one pass the fields that the pretrained network
-    gives with --flip (and --multi-scale); the backbone stays frozen. On the shared footage
-    this did not beat the pretrained weights on human labels (docs/training/README.md)."""
+    Model I with --coco: end to end on human-labelled stills (the stages first, then the
+    backbone at a lower rate), people nobody labelled masked by the teacher's boxes or, with
+    --pseudo-labels, labelled by it; early-stopped on the held-out split and --labelled.
+
+    Model I without --coco: its six stages learn to give in one pass the fields that the
+    pretrained network gives with --flip (and --multi-scale); the backbone stays frozen. On the
+    shared footage this did not beat the pretrained weights on human labels
+    (docs/training/README.md)."""
     # OpenMP threads that spin while they wait made each training step several times slower
     # on a busy 2-core machine; set before torch starts them (the environment's value wins).
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -105,6 +138,20 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
         raise click.ClickException(f"cannot write {out_dir}: {out_dir.parent} is not an "
                                    "existing directory")
     torch.manual_seed(seed)
+    image_options = {"--teacher-labels": teacher_labels or None,
+                     "--pseudo-labels": pseudo_labels or None,
+                     "--teacher-share": teacher_share or None, "--backbone-rate": backbone_rate,
+                     "--l2-sp": l2_sp, "--distillation": distillation, "--labelled": labelled}
+    if coco is None and any(value is not None for value in image_options.values()):
+        raise click.ClickException(f"{', '.join(n for n, v in image_options.items() if v is not None)}"
+                                   ": only with --coco")
+    if coco is not None:
+        if model_type != "I":
+            raise click.ClickException("--coco trains Model I")
+        train_model_one_on_images(topology, weights, coco, out_dir, spatial_steps,
+                                  learning_rate, teacher_labels, pseudo_labels, teacher_share,
+                                  backbone_rate, l2_sp, distillation, labelled, seed)
+        return
     if model_type == "I":
         ignored = {"--taf-steps": taf_steps, "--sequence-length": sequence_length,
                    "--recovery": recovery, "--image-mode-iterations": image_mode_iterations,
@@ -299,6 +346,93 @@ def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale,
     export_step(step, path, model_card(step, sha256_of(weights), training))
     (out_dir / "training.json").write_text(json.dumps(training, indent=2))
     log(f"wrote {path} in {time.perf_counter() - started:.0f} s")
+
+
+def train_model_one_on_images(topology, weights, coco, out_dir, steps, learning_rate,
+                              teacher_labels, pseudo_labels, teacher_share, backbone_rate,
+                              l2_sp, distillation, labelled, seed):
+    """Model I end to end on human-labelled stills (and teacher-labelled photos); written as
+    staf-I-TOPOLOGY-coco18.onnx and training.json."""
+    from staf_export.export import build_step, export_step, model_card, sha256_of
+    from staf_export.image_labels import (PseudoLabelRules, coco_split, human_labelled,
+                                          read_coco, teacher_labelled)
+    from staf_export.image_training import ImageTrainingConfig, Samples, train_on_images
+    from staf_export.validation import (TorchStills, load_coco_held_out, load_labelled,
+                                        pooled_ap)
+
+    import numpy as np
+
+    chosen = {"steps": steps, "learning_rate": learning_rate, "backbone_rate": backbone_rate,
+              "l2_sp": l2_sp, "distillation": distillation}
+    config = ImageTrainingConfig(seed=seed, teacher_share=teacher_share,
+                                 **{k: v for k, v in chosen.items() if v is not None})
+    log = lambda message: click.echo(message, err=True)
+    try:
+        images, by_image = read_coco(coco)
+    except (OSError, ValueError) as error:
+        raise click.ClickException(f"{coco}: cannot read person_keypoints.json ({error})") \
+            from None
+    teacher = {}
+    teacher_root = coco.parent
+    for path in teacher_labels:
+        document = json.loads(path.read_text())
+        teacher.update(document["images"])
+    training_images, held_out_images = coco_split(images)
+    rules = PseudoLabelRules()
+    missing = [image["file_name"] for image in training_images
+               if f"{coco.name}/{image['file_name']}" not in teacher]
+    if missing:
+        raise click.ClickException(f"the teacher's labels lack {len(missing)} --coco images "
+                                   f"(e.g. {missing[0]}): label them with python -m "
+                                   "staf_export.teacher")
+    human = human_labelled(coco, training_images, by_image, teacher, rules, pseudo_labels)
+    photos = teacher_labelled(teacher_root, teacher, rules, exclude=f"{coco.name}/")
+    if teacher_share and not photos:
+        raise click.ClickException("--teacher-share: no teacher-labelled photos outside --coco")
+    log(f"{len(human)} human-labelled images ({sum(len(h.people) for h in human)} people), "
+        f"{len(held_out_images)} held out; {len(photos)} teacher-labelled photos")
+    validation = {"coco_held_out": load_coco_held_out(coco)}
+    if labelled is not None:
+        validation["labelled"] = load_labelled(labelled)
+
+    def evaluate(step):
+        detector = TorchStills(step, config.augmentation.height)
+        figures = {name: round(pooled_ap(detector, part), 2) for name, part in validation.items()}
+        return figures | {"select": round(float(np.mean(list(figures.values()))), 2)}
+
+    out_dir.mkdir(exist_ok=True)
+    step = build_step("I", topology, graph_path=weights)
+    started = time.perf_counter()
+    history, best = train_on_images(step, Samples(human, photos, config), config, evaluate, log)
+    seconds = time.perf_counter() - started
+    training = {
+        "status": "trained end to end on human-labelled stills"
+                  + (" and teacher-labelled photos" if teacher_share else ""),
+        "text": "Model I's backbone and six stages, from the pretrained PAF network, trained "
+                f"on {len(human)} COCO-2017 images with their human keypoint labels "
+                "(CC BY 4.0), targets drawn as OpenPose draws them; people no label covers "
+                + ("labelled by the teacher (RTMDet-nano boxes, MoveNet Thunder keypoints) "
+                   "where it is sure, masked where not"
+                   if pseudo_labels else "masked by the teacher's boxes")
+                + (f"; {round(100 * teacher_share)} % of the samples from {len(photos)} photos "
+                   "labelled by the teacher alone" if teacher_share else "")
+                + f". Early-stopped on {', '.join(validation)} (held out, never trained on). "
+                "The TAF block is not trained: topology B's PAF warm start, zero residual.",
+        "data": {"coco": str(coco), "training_images": len(human),
+                 "held_out_images": len(held_out_images),
+                 "teacher_labelled_photos": len(photos) if teacher_share else 0,
+                 "pseudo_labels": pseudo_labels},
+        "config": config.describe(),
+        "seconds": round(seconds),
+        "best": best,
+        "held_out_curve": [h for h in history if "held_out" in h],
+        "command": "staf-train " + " ".join(sys.argv[1:]),
+    }
+    path = out_dir / f"staf-I-{topology}-coco18.onnx"
+    export_step(step, path, model_card(step, sha256_of(weights), training))
+    (out_dir / "training.json").write_text(json.dumps(training, indent=2))
+    log(f"wrote {path}: best at step {best['step']} {best['figures']} "
+        f"({time.perf_counter() - started:.0f} s)")
 
 
 if __name__ == "__main__":

@@ -6,7 +6,8 @@ the same frames, with onnxruntime on 2 threads. The peers' accuracy on human lab
 
     python -m bench peers [--models M.onnx ...] [--peers NAME ...] [--video V] [--max-frames 150]
 
-The peers are YOLO11n-pose and MoveNet MultiPose. Each detector has a `.name` and
+The peers are YOLO11n-pose, MoveNet MultiPose and training's teacher cascade (RTMDet-nano
+boxes, then MoveNet Thunder in each; staf_export.teacher). Each detector has a `.name` and
 `.detect(bgr_image) -> (keypoints (N, 17, 3) float32 [x, y, score] in source pixels, COCO-17
 order; person scores (N,))`. `PEERS` maps a name to a factory that builds one, or raises
 PeerUnavailable, saying how to make it, when its ONNX file is not there. YOLO11n-pose's weights
@@ -33,6 +34,7 @@ PEOPLE_MIN_SCORE = 0.25  # ultralytics' predict default
 REPO = Path(__file__).resolve().parents[2]
 PEERS_DIR = Path(os.environ.get("STAF_PEERS_DIR", Path.home() / ".cache" / "staf-bench" / "peers"))
 MOVENET_ONNX = REPO.parent / "shared" / "data" / "peers" / "movenet-multipose.onnx"
+TEACHERS = REPO.parent / "shared" / "data" / "teachers"
 
 
 class PeerUnavailable(RuntimeError):
@@ -58,10 +60,19 @@ def make_movenet(size):
     return MoveNetMultiPose(MOVENET_ONNX, size=size)
 
 
+def make_teacher():
+    from staf_export.teacher import Teacher
+
+    if not (TEACHERS / "movenet-thunder.onnx").exists():
+        raise PeerUnavailable(f"no teacher models in {TEACHERS} (shared/data/teachers)")
+    return Teacher(TEACHERS, threads=2)
+
+
 PEERS = {
     "YOLO11n-pose 640": lambda: make_yolo(640),
     "YOLO11n-pose 960": lambda: make_yolo(960),
     "MoveNet MultiPose 480": lambda: make_movenet(480),
+    "teacher cascade": make_teacher,  # training's teacher (staf_export.teacher), measured
 }
 
 

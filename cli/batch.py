@@ -32,6 +32,8 @@ def _track_choices(name):
 @click.option("--multi-scale", is_flag=True, help="As staf-track's --multi-scale.")
 @click.option("--stride", type=staf_track.StrideType(), default=1, show_default=True,
               help=staf_track.STRIDE_HELP + " auto is chosen for each video.")
+@click.option("--fps", type=click.FloatRange(0, min_open=True), default=None,
+              help=staf_track.FPS_HELP)
 @click.option("--workers", type=click.IntRange(1), default=None,
               help="Videos tracked at once (default: the CPUs Ray has / --cpus-per-task).")
 @click.option("--cpus-per-task", type=click.IntRange(1), default=1, show_default=True,
@@ -45,8 +47,11 @@ def _track_choices(name):
               "only does the videos not tried yet).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def main(inputs, output_dir, output_format, model, provider, precision, height, multi_scale,
-         stride, workers, cpus_per_task, gpus_per_task, address, retry_failed, quiet):
+         stride, fps, workers, cpus_per_task, gpus_per_task, address, retry_failed, quiet):
     """Track every video in INPUTS (files, folders, globs, or .txt lists of paths or URLs).
+
+    A video may be a folder of frames, as in staf-track: a folder holding images (found in
+    a folder searched, or named), a quoted glob of images or a %d pattern is one video.
 
     Each video becomes OUTPUT_DIR/<name>.json (or .jsonl, or a folder for openpose), written
     whole or not at all, so a re-run skips the videos already done (and, without
@@ -86,7 +91,7 @@ def main(inputs, output_dir, output_format, model, provider, precision, height, 
                            multi_scale=multi_scale, threads=cpus_per_task,
                            stride=stride)
     if todo:
-        records.update(_run_on_ray(todo, outputs, output_format, options, workers,
+        records.update(_run_on_ray(todo, outputs, output_format, options, fps, workers,
                                    cpus_per_task, gpus_per_task, address, quiet))
     ordered = [records[video] for video in videos]
     try:
@@ -107,7 +112,7 @@ def main(inputs, output_dir, output_format, model, provider, precision, height, 
     sys.exit(1 if totals["failed"] else 0)
 
 
-def _run_on_ray(videos, outputs, output_format, options, workers, cpus_per_task,
+def _run_on_ray(videos, outputs, output_format, options, fps, workers, cpus_per_task,
                 gpus_per_task, address, quiet):
     try:
         import ray
@@ -135,7 +140,7 @@ def _run_on_ray(videos, outputs, output_format, options, workers, cpus_per_task,
         while queue or pending:
             while queue and len(pending) < workers:  # a bounded number in flight
                 video = queue.pop(0)
-                pending[task.remote(video, outputs[video], output_format, options)] = video
+                pending[task.remote(video, outputs[video], output_format, options, fps)] = video
             (finished,), _ = ray.wait(list(pending), num_returns=1)
             video = pending.pop(finished)
             try:

@@ -14,6 +14,7 @@ import click
 
 from staf_deploy.atomic import STOP_SIGNALS
 from staf_deploy.formats import FORMATS
+from staf_deploy.video import ASSUMED_FPS
 
 MAX_HEIGHT = 2048
 
@@ -62,6 +63,10 @@ class StrideType(click.ParamType):
         return stride
 
 
+FPS_HELP = (f"Frames a second of a frame sequence (a folder of images, a %d pattern or a glob; "
+            f"default {ASSUMED_FPS:g}), or of a video file in place of what it says: the "
+            "output's times and its video header's fps, and the tracking's clock (--stride "
+            "auto, how long a lost person is kept).")
 STRIDE_HELP = ("Run the network on every N-th frame of a file only; the frames between still "
                "get every person seen on both sides, interpolated (marked so). auto: about 10 "
                "processed frames a second of video, never over 4.")
@@ -95,6 +100,10 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
 @click.option("--flip", is_flag=True,
               help="Also run the mirror image and average its fields (flip test; 2x slower).")
 @click.option("--stride", type=StrideType(), default=1, show_default=True, help=STRIDE_HELP)
+@click.option("--fps", type=click.FloatRange(0, min_open=True), default=None, help=FPS_HELP)
+@click.option("--stills", is_flag=True,
+              help="VIDEO's images (a folder, a %d pattern or a glob) are unrelated photos: "
+              "each is tracked as a photo of its own, nothing carried from one to the next.")
 @click.option("--format", "output_format", type=click.Choice(list(FORMATS)), default="json",
               show_default=True, help="json: one document; posetrack18: COCO-style PoseTrack "
               "2018; openpose: one file per frame as OpenPose's --write_json; jsonl: a header "
@@ -117,14 +126,16 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
 @click.option("--retry-for", type=click.FloatRange(0), default=10.0, show_default=True,
               help="Live sources: seconds to keep reopening a stream that stalls or drops.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def main(video, output, model, provider, precision, height, multi_scale, flip, stride,
-         output_format, render, start, max_frames, reacquire_seconds, no_shot_detection, quiet,
-         duration, retry_for):
+def main(video, output, model, provider, precision, height, multi_scale, flip, stride, fps,
+         stills, output_format, render, start, max_frames, reacquire_seconds, no_shot_detection,
+         quiet, duration, retry_for):
     """Track the 2D pose of everyone in VIDEO and write the tracks to OUTPUT.
 
     VIDEO is a file, a camera index (0) or a stream URL (rtsp://, http://, https://, ...).
-    It may also be an image or a folder of images: each image is then a photo of its own
-    (nothing is carried from one to the next), in file-name order.
+    It may also be a video's frames: a folder of images, a printf pattern (frames/%05d.jpg)
+    or a quoted glob ('frames/*.jpg'), in natural file-name order (frame2 before frame10),
+    timed at --fps. An image file is a photo; with --stills, so is each image of a folder,
+    pattern or glob (nothing is carried from one to the next).
     A live source is read without falling behind: the tracker always takes the newest frame
     and the others are counted as dropped. It runs until --max-frames, --duration, Ctrl-C
     (exit 0), or until the stream is lost for --retry-for seconds (exit 1); with --format
@@ -153,6 +164,8 @@ def main(video, output, model, provider, precision, height, multi_scale, flip, s
     if live and stride != 1:
         raise click.UsageError("--stride applies to files only (a live source is read at the "
                                "tracker's own pace)")
+    if live and (stills or fps is not None):
+        raise click.UsageError("--stills and --fps apply to files only")
     try:
         with _stopping_on_signals():
             options = track_options(model, provider, precision, height, multi_scale, flip,
@@ -163,7 +176,8 @@ def main(video, output, model, provider, precision, height, multi_scale, flip, s
                                    retry_for=retry_for, quiet=quiet)
             else:
                 summary = run(video, output, options, output_format=output_format,
-                              render=render, start=start, max_frames=max_frames, quiet=quiet)
+                              render=render, start=start, max_frames=max_frames, quiet=quiet,
+                              stills=stills, fps=fps)
     except OutputClosed:  # e.g. piped into `head`: not an error, nothing more to do
         summary = "stopped: the output was closed by its reader"
     except (ModelError, EngineError, VideoError, OutputError) as error:
@@ -228,9 +242,10 @@ def _checking_for_stops(frames):
 
 
 def run(video_path, output, options, *, output_format="json", render=None, start=0,
-        max_frames=None, quiet=False):
-    """Track a video file, an image or a folder of images with a
-    staf_deploy.pipeline.TrackOptions; the summary line."""
+        max_frames=None, quiet=False, stills=False, fps=None):
+    """Track a video file, a frame sequence or images (stills) with a
+    staf_deploy.pipeline.TrackOptions (staf_deploy.video.open_source opens them); the summary
+    line."""
     from dataclasses import replace
 
     from tqdm import tqdm
@@ -240,7 +255,12 @@ def run(video_path, output, options, *, output_format="json", render=None, start
     from staf_deploy.video import VideoError, open_source
 
     _check_outputs(output, output_format, render, video_path, options.model)
-    source = open_source(video_path)
+    source = open_source(video_path, stills=stills, fps=fps)
+    if stills and not source.stills:
+        raise click.UsageError("--stills takes images (a folder, a %d pattern or a glob of "
+                               "them), not a video")
+    if source.stills and fps is not None:
+        raise click.UsageError("--fps applies to a video or a frame sequence, not to photos")
     if source.stills and render is not None:
         raise click.UsageError("--render writes a video: it needs a video, not images")
     if source.stills and options.stride not in (1, "auto"):
@@ -370,7 +390,7 @@ def _open_outputs(outputs, output_format, output, render, source, card):
     writer = outputs.enter_context(
         make_writer(output_format, output, source.info(), card.model_info, skeleton))
     overlay = outputs.enter_context(
-        OverlayWriter(render, source.fps or 25.0, source.width, source.height,
+        OverlayWriter(render, source.fps or ASSUMED_FPS, source.width, source.height,
                       skeleton)) if render is not None else None
     return writer, overlay
 

@@ -11,7 +11,9 @@ import json
 import os
 import shutil
 import time
-from urllib.parse import urlparse
+from dataclasses import replace
+
+from .video import IMAGE_SUFFIXES, is_image_file, source_name
 
 VIDEO_EXTENSIONS = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv",
                     ".flv", ".ts", ".mts")
@@ -28,8 +30,10 @@ def is_url(name):
 
 
 def collect_inputs(arguments):
-    """The videos named by folders (their video files, recursively), globs, list files
-    (.txt/.list: a path or URL per line, # comments) and plain paths or URLs, each once, in order.
+    """The videos named by folders (their video files and folders of frames, recursively),
+    globs, list files (.txt/.list: a path or URL per line, # comments) and plain paths or
+    URLs, each once, in order. What staf-track reads as one video is one: a folder holding
+    images, a glob matching images, a printf pattern (frames/%05d.jpg).
     """
     found = []
     for argument in arguments:
@@ -37,24 +41,40 @@ def collect_inputs(arguments):
         if is_url(argument):
             found.append(argument)
         elif os.path.isdir(argument):
-            videos = sorted(path for path in glob.glob(os.path.join(argument, "**", "*"), recursive=True)
-                            if path.lower().endswith(VIDEO_EXTENSIONS) and os.path.isfile(path))
+            videos = _videos_in(argument)
             if not videos:
-                raise BatchInputError(f"{argument}: no video files in this folder")
+                raise BatchInputError(f"{argument}: no video files or folders of frames in "
+                                      "this folder")
             found += videos
         elif argument.lower().endswith(LIST_EXTENSIONS) and os.path.isfile(argument):
             found += _read_list(argument)
         elif glob.has_magic(argument):
-            matches = sorted(path for path in glob.glob(argument, recursive=True) if os.path.isfile(path))
+            matches = sorted(glob.glob(argument, recursive=True))
             if not matches:
                 raise BatchInputError(f"{argument}: matches no file")
-            found += matches
+            if any(map(is_image_file, matches)):
+                found.append(argument)  # one frame sequence
+            else:
+                found += [video for match in matches for video in
+                          (_videos_in(match) if os.path.isdir(match) else [match])]
         else:
             found.append(argument)  # a missing file is reported as that video's failure
     unique = {}
     for name in found:
         unique.setdefault(name if is_url(name) else os.path.abspath(name), None)
     return list(unique)
+
+
+def _videos_in(folder):
+    """The video files below `folder` and the folders of frames (any folder holding images,
+    `folder` itself included), in name order."""
+    found = []
+    for parent, _, names in os.walk(folder):
+        if any(name.lower().endswith(IMAGE_SUFFIXES) for name in names):
+            found.append(parent)
+        found += [os.path.join(parent, name) for name in names
+                  if name.lower().endswith(VIDEO_EXTENSIONS)]
+    return sorted(found)
 
 
 def _read_list(path):
@@ -85,18 +105,18 @@ def output_names(inputs, output_format):
 
 
 def _stem(name):
-    path = urlparse(name).path if is_url(name) else name
-    return os.path.splitext(os.path.basename(path.rstrip("/")))[0] or "stream"
+    return source_name(name) or "stream"
 
 
-def track_one(video, output, output_format, options):
-    """Track one video into `output` in `output_format` with a staf_deploy.pipeline.TrackOptions;
+def track_one(video, output, output_format, options, fps=None):
+    """Track one video (or frame sequence, or image) into `output` in `output_format` with a
+    staf_deploy.pipeline.TrackOptions, a frame sequence timed at `fps` (staf-track's --fps);
     a result record for the summary, never an exception."""
     started = time.perf_counter()
     record = {"input": video, "output": output, "status": "failed", "frames": 0,
               "seconds": 0.0, "fps": None, "error": None}
     try:
-        record["frames"] = _track_to(video, output, output_format, options)
+        record["frames"] = _track_to(video, output, output_format, options, fps)
         record["status"] = "done"
     except Exception as error:  # noqa: BLE001 -- one video's failure must not stop the others
         record["error"] = _one_line(error)
@@ -117,14 +137,14 @@ def _one_line(error):
     return f"{type(error).__name__}: {text}" if text else type(error).__name__
 
 
-def _track_to(video, output, output_format, options):
+def _track_to(video, output, output_format, options, fps):
     from .atomic import AtomicOutput
     from .formats import FORMATS, make_writer
     from .pipeline import Tracker
-    from .video import VideoError, open_video
+    from .video import VideoError, open_source
 
-    source = open_video(video)
-    tracker = Tracker(options)
+    source = open_source(video, fps=fps)
+    tracker = Tracker(replace(options, stills=source.stills))
     card = tracker.card
     parent, name = os.path.split(os.path.abspath(output))
     _remove_stale_partials(parent, name)

@@ -14,12 +14,12 @@ key is written where it would say otherwise.
 import contextlib
 import json
 import os
-import re
 
 import numpy as np
 
 from . import coco, posetrack
 from .atomic import AtomicOutput, CommitsOnExit, StreamedOutput
+from .video import source_name
 
 
 class TrackWriter(CommitsOnExit):
@@ -178,7 +178,7 @@ class PoseTrack18Writer(_TextFileWriter):
         self._slot_sources = list(skeleton["posetrack18_map"])
         if len(self._slot_sources) != len(posetrack.KEYPOINTS):
             raise ValueError("skeleton['posetrack18_map'] must have one entry per PoseTrack 2018 slot")
-        self._sequence = _posetrack_sequence_name(sequence_name or _sequence_name(video_info["path"]))
+        self._sequence = _posetrack_sequence_name(sequence_name or source_name(video_info["path"]))
         self._vid_id = self._sequence.split("_")[0]
         self._first_frame_id = posetrack.first_frame_id(self._sequence)
         self._images = []
@@ -255,21 +255,12 @@ def _posetrack_sequence_name(name):
     return f"000000_mpii_{name}"
 
 
-def _sequence_name(video_path):
-    """The video's name without extension; for an image-sequence pattern, its directory's name."""
-    video_path = os.path.abspath(os.fspath(video_path))
-    # A pattern holds a printf integer field such as %06d; a name like x_100%.mp4 is a file.
-    if re.search(r"%\d*d", os.path.basename(video_path)):
-        return os.path.basename(os.path.dirname(video_path))
-    return os.path.splitext(os.path.basename(video_path))[0]
-
-
 class OpenPoseWriter(TrackWriter):
     """One JSON file per frame in a directory, as OpenPose's --write_json writes them."""
 
     def __init__(self, directory, video_info, model_info, skeleton):
         self._keypoint_count = len(skeleton["keypoints"])
-        self._stem = _sequence_name(video_info["path"])
+        self._stem = source_name(video_info["path"])
         super().__init__(AtomicOutput(directory, directory=True))
 
     def _write(self, frame_result):

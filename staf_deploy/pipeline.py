@@ -18,9 +18,8 @@ from .poses import Decoder, DecoderOptions, Poses
 from .results import FrameResult, Person
 from .step import NetworkStep
 from .tracks import Detections, PoseTracker, TrackerOptions
-from .video import ShotChangeDetector
+from .video import ASSUMED_FPS, ShotChangeDetector
 
-ASSUMED_FPS = 25.0  # the clock's rate where frames come without times that move on
 # --stride auto: the largest stride that still runs the network on about this many frames a
 # second of video, and never one over MAX_AUTO_STRIDE.
 AUTO_PROCESSED_FPS = 10.0
@@ -42,8 +41,8 @@ class TrackOptions:
     for re-identification by looks, unless tracker.keep_tracks_at_shot_change is False).
     reidentify_by_appearance: describe each person's looks (colour histograms) for the
     tracker to re-identify lost tracklets by.
-    stills: every frame is a photo of its own (staf_deploy.video.ImageSource), tracked as a
-    first frame: no state, no tracklets carried from the one before.
+    stills: every frame is a photo of its own (staf_deploy.video.ImageSource with stills),
+    tracked as a first frame: no state, no tracklets carried from the one before.
     stride: run the network on every stride-th frame only (and on the last, and on the frame
     before a cut); the frames between get the people seen on both sides, interpolated
     (staf_deploy.interpolation), so that every frame still has its FrameResult. "auto": the

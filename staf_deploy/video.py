@@ -1,13 +1,21 @@
 """Reading frames from a video file or from images, and telling when the shot changes."""
 
+import glob
 import os
+import re
 import warnings
+from urllib.parse import urlparse
 
 import cv2
 import numpy as np
 
 # After this many undecodable frames in a row the stream is taken to be over.
 MAX_CONSECUTIVE_BAD_FRAMES = 25
+# The clock's rate of frames that come without one: a frame sequence's (folder, pattern, glob)
+# unless told otherwise (staf-track --fps), and the tracker's for frames given without times.
+ASSUMED_FPS = 25.0
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
+PRINTF_FIELD = re.compile(r"%0?\d*d")  # the frame number's field in a pattern: %d, %05d
 
 
 class VideoError(Exception):
@@ -96,10 +104,11 @@ class VideoSource:
                 f"decoded (the container says it has {self.frame_count})", CorruptFrameWarning)
 
 
-def open_video(path):
-    """Open a video file (or an image-sequence pattern such as dir/%06d.jpg) and check it decodes."""
+def open_video(path, fps=None):
+    """Open a video file (or URL) and check it decodes; `fps`, where given, is its clock in
+    place of the container's."""
     path = os.fspath(path)
-    if "%" not in path and "://" not in path:  # a URL (http://host/clip.mp4) is not on disk
+    if "://" not in path:  # a URL (http://host/clip.mp4) is not on disk
         if not os.path.exists(path):
             raise VideoError(f"{path}: no such file")
         if os.path.isdir(path):
@@ -107,8 +116,7 @@ def open_video(path):
     capture = _open_capture(path)
     try:
         frame_count = max(int(capture.get(cv2.CAP_PROP_FRAME_COUNT)), 0)
-        fps = capture.get(cv2.CAP_PROP_FPS)
-        fps = float(fps) if fps > 0 else 0.0  # also turns NaN into 0
+        container_fps = capture.get(cv2.CAP_PROP_FPS)
         ok, frame = capture.read()
     finally:
         capture.release()
@@ -116,76 +124,133 @@ def open_video(path):
         if frame_count == 0:
             raise VideoError(f"{path}: the video has no frames")
         raise VideoError(f"{path}: the first frame cannot be decoded")
+    if fps is None:
+        fps = float(container_fps) if container_fps > 0 else 0.0  # also turns NaN into 0
     # The decoded frame, not the container's header, says the size (rotation metadata is applied).
     height, width = frame.shape[:2]
     return VideoSource(path, width, height, fps, frame_count)
 
 
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
-
-
 class ImageSource:
-    """Images, each a photo of its own: an image file, or a folder's images in name order.
+    """Image files: the frames of one video (a frame sequence, timed at `fps`) or, with
+    stills, photos of their own (each tracked as a first frame: TrackOptions.stills).
 
-    Each is tracked as a first frame (TrackOptions.stills); info() also names every image
-    ("frame_names"), for the writers that say which image a pose is in."""
+    info() also names every image ("frame_names"), for the writers that say which image a
+    pose is in."""
 
-    stills = True
-
-    def __init__(self, path, names):
+    def __init__(self, path, names, fps=ASSUMED_FPS, stills=False):
         self.path = path
         self.names = names  # paths of the images, in order
+        self.stills = stills
         first = next((image for image in map(cv2.imread, names) if image is not None), None)
         if first is None:
             raise VideoError(
                 f"{path}: not an image, or in a format that cannot be read" if len(names) == 1
                 else f"{path}: none of its {len(names)} images can be read")
         self.height, self.width = first.shape[:2]  # the first readable image's
-        self.fps = 0.0
+        self.fps = 0.0 if stills else fps
         self.frame_count = len(names)
 
     def info(self):
-        return {"path": self.path, "width": self.width, "height": self.height, "fps": 0.0,
+        return {"path": self.path, "width": self.width, "height": self.height, "fps": self.fps,
                 "frame_count": self.frame_count,
                 "frame_names": [os.path.basename(name) for name in self.names]}
 
     def frames(self, start=0, max_frames=None):
-        """Yield (index, 0.0, bgr_image); an image that cannot be read is skipped with a
-        CorruptFrameWarning."""
+        """Yield (index, time, bgr_image). A still that cannot be read is skipped with a
+        CorruptFrameWarning; a frame of a sequence that cannot be read, or is not the first's
+        size, is a VideoError (a video with a frame missing would carry ids across the gap)."""
         stop = None if max_frames is None else start + max_frames
         for index, name in enumerate(self.names[start:stop], start):
             image = cv2.imread(name)
-            if image is None:
+            if image is None and self.stills:
                 warnings.warn(f"{name}: cannot be read as an image; skipped", CorruptFrameWarning)
                 continue
-            yield index, 0.0, image
+            if image is None:
+                raise VideoError(f"{name}: frame {index} of {self.path} cannot be read as an "
+                                 "image")
+            if not self.stills and image.shape[:2] != (self.height, self.width):
+                raise VideoError(f"{name}: frame {index} of {self.path} is "
+                                 f"{image.shape[1]}x{image.shape[0]}, not {self.width}x"
+                                 f"{self.height} as the frames before it")
+            yield index, index / self.fps if self.fps else 0.0, image
 
 
-def is_images(path):
-    """Whether `path` names images rather than a video: a folder, or a file with an image's
-    suffix."""
-    path = os.fspath(path)
-    return os.path.isdir(path) or os.path.splitext(path)[1].lower() in IMAGE_SUFFIXES
+def is_image_file(path):
+    return os.path.isfile(path) and path.lower().endswith(IMAGE_SUFFIXES)
 
 
-def open_images(path):
-    path = os.fspath(path)
-    if not os.path.exists(path):
-        raise VideoError(f"{path}: no such file")
+def is_pattern(path):
+    """Whether `path` is a printf pattern (frames/%05d.jpg: one number field) or a glob
+    (frames/*.jpg) rather than the name of something on disk."""
+    return not os.path.exists(path) and (
+        _printf_field(os.path.basename(path)) is not None or glob.has_magic(path))
+
+
+def _printf_field(name):
+    """The one printf number field in a file name (%05d in frame%05d.jpg), or None."""
+    fields = PRINTF_FIELD.findall(name)
+    return fields[0] if len(fields) == 1 else None
+
+
+def natural_order(name):
+    """A sort key for names with numbers in them: frame2 before frame10 (and 007 before 7)."""
+    return [(0, int(part), "") if part.isdigit() else (1, 0, part)
+            for part in re.split(r"(\d+)", name)], name
+
+
+def sequence_images(path):
+    """The image files of the frame sequence `path` names, in natural order: a folder's
+    images, a printf pattern's matches (frames/%05d.jpg) or a glob's (frames/*.jpg); None
+    where `path` names no frame sequence (a file or URL, or a missing file)."""
     if os.path.isdir(path):
-        names = sorted(os.path.join(path, name) for name in os.listdir(path)
-                       if os.path.splitext(name)[1].lower() in IMAGE_SUFFIXES)
-        if not names:
-            raise VideoError(f"{path}: a folder without images "
-                             f"({', '.join(IMAGE_SUFFIXES)})")
+        names = [os.path.join(path, name) for name in os.listdir(path)]
+    elif "://" in path or not is_pattern(path):
+        return None
+    elif (field := _printf_field(os.path.basename(path))) is not None:
+        folder, pattern = os.path.split(path)
+        before, after = pattern.split(field)
+        numbered = re.compile(re.escape(before) + r"(\d+)" + re.escape(after))
+        names = [os.path.join(folder, name) for name in _listed(folder or os.curdir)
+                 if (match := numbered.fullmatch(name)) and field % int(match[1]) == match[1]]
     else:
-        names = [path]
-    return ImageSource(path, names)
+        names = glob.glob(path)
+    names = sorted(filter(is_image_file, names), key=natural_order)
+    if not names:
+        raise VideoError(f"{path}: a folder without images ({', '.join(IMAGE_SUFFIXES)})"
+                         if os.path.isdir(path) else f"{path}: matches no image file")
+    return names
 
 
-def open_source(path):
-    """An ImageSource for images, else a VideoSource."""
-    return open_images(path) if is_images(path) else open_video(path)
+def _listed(folder):
+    try:
+        return os.listdir(folder)
+    except OSError:
+        return []
+
+
+def open_source(path, stills=False, fps=None):
+    """What `path` names, opened. A frame sequence (a folder of images, a printf pattern or a
+    glob: sequence_images) is one video's frames, timed at `fps` (default ASSUMED_FPS), or
+    with `stills` photos of their own (ImageSource); an image file is a photo; anything else
+    is a video file or URL (VideoSource, timed at `fps` where given)."""
+    path = os.fspath(path)
+    if is_image_file(path):
+        return ImageSource(path, [path], stills=True)
+    names = sequence_images(path)
+    if names is None:
+        return open_video(path, fps)
+    return ImageSource(path, names, fps=fps or ASSUMED_FPS, stills=stills)
+
+
+def source_name(path):
+    """The name of what `path` names: a video file's without its extension, a folder's, a
+    pattern's or glob's folder's, a URL's last part."""
+    path = (urlparse(path).path if "://" in path else os.path.abspath(path)).rstrip("/")
+    if is_pattern(path):
+        path = os.path.dirname(path)
+    return os.path.basename(path) if os.path.isdir(path) else \
+        os.path.splitext(os.path.basename(path))[0]
 
 
 def _open_capture(path):

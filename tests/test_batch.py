@@ -44,6 +44,42 @@ def test_inputs_from_folders_globs_and_lists(tmp_path):
         collect_inputs([_empty_folder(tmp_path)])
 
 
+def test_folders_of_frames_are_videos(tmp_path):
+    for name in ("in/clip.mp4", "in/seq_a/000000.jpg", "in/seq_a/000001.jpg",
+                 "in/deep/seq_b/frame1.png", "frames/0.jpg", "frames/1.jpg"):
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_bytes(b"x")
+    frames_glob, pattern = str(tmp_path / "frames" / "*.jpg"), str(tmp_path / "frames" / "%d.jpg")
+    found = collect_inputs([tmp_path / "in", tmp_path / "frames", frames_glob, pattern,
+                            str(tmp_path / "in" / "seq_*")])
+    assert found == [str(tmp_path / "in" / "clip.mp4"), str(tmp_path / "in" / "deep" / "seq_b"),
+                     str(tmp_path / "in" / "seq_a"), str(tmp_path / "frames"), frames_glob,
+                     pattern]
+    names = output_names([str(tmp_path / "in" / "seq_a"), pattern], "posetrack18")
+    assert names == {str(tmp_path / "in" / "seq_a"): "seq_a.json",
+                     pattern: "frames.json"}
+
+
+def test_a_folder_of_frames_is_tracked_as_one_video(tmp_path):
+    from staf_deploy.batch import track_one
+    from staf_deploy.pipeline import TrackOptions
+
+    (frames,) = make_clips(tmp_path, count=1, frames=4)
+    folder = tmp_path / "walkers"
+    folder.mkdir()
+    capture = cv2.VideoCapture(str(frames))
+    for number in range(4):
+        cv2.imwrite(str(folder / f"{number}.png"), capture.read()[1])
+    capture.release()
+    out = tmp_path / "walkers.json"
+    record = track_one(str(folder), str(out), "json", TrackOptions(provider="cpu", height=128),
+                       fps=5.0)
+    assert record["status"] == "done" and record["frames"] == 4, record
+    tracks = json.loads(out.read_text())
+    assert tracks["video"]["fps"] == 5.0 and [f["time"] for f in tracks["frames"]] == \
+        [0.0, 0.2, 0.4, 0.6]
+
+
 def _empty_folder(tmp_path):
     folder = tmp_path / "empty"
     folder.mkdir()

@@ -1,4 +1,5 @@
-"""staf-track on images and --format coco, scored by staf-eval --coco against human labels."""
+"""staf-track on images (--stills) and --format coco, scored by staf-eval --coco against human
+labels."""
 
 import json
 import shutil
@@ -29,7 +30,7 @@ def coco_images(tmp_path_factory):
 
 def test_a_folder_of_images_scored_against_its_human_labels(coco_images, tmp_path):
     results = tmp_path / "results.json"
-    tracked = _track(coco_images, "-o", results, "--format", "coco")
+    tracked = _track(coco_images, "--stills", "-o", results, "--format", "coco")
     assert tracked.exit_code == 0, tracked.output
     assert "4 images" in tracked.output
     written = json.loads(results.read_text())
@@ -53,7 +54,7 @@ def test_each_image_is_a_first_frame(coco_images, tmp_path):
     alone, together = tmp_path / "alone.json", tmp_path / "together.json"
     image = sorted(coco_images.iterdir())[-1]
     assert _track(image, "-o", alone, "--format", "coco").exit_code == 0
-    assert _track(coco_images, "-o", together, "--format", "coco").exit_code == 0
+    assert _track(coco_images, "--stills", "-o", together, "--format", "coco").exit_code == 0
     of_image = [r for r in json.loads(together.read_text()) if r["file_name"] == image.name]
     assert of_image == json.loads(alone.read_text())
 
@@ -92,14 +93,15 @@ def test_a_corrupt_image_among_good_ones_is_skipped_with_a_warning(coco_images, 
     folder = tmp_path / "images"
     shutil.copytree(coco_images, folder)
     (folder / "000000100000.jpg").write_bytes(b"\xff\xd8 truncated")  # the third of five
-    result = _track(folder, "-o", tmp_path / "out.json", "--format", "coco")
+    result = _track(folder, "--stills", "-o", tmp_path / "out.json", "--format", "coco")
     assert result.exit_code == 0, result.output
     assert "000000100000.jpg: cannot be read as an image; skipped" in result.output
     assert "4 images" in result.output
 
 
 def test_render_needs_a_video(coco_images, tmp_path):
-    result = _track(coco_images, "-o", tmp_path / "out.json", "--render", tmp_path / "o.mp4")
+    result = _track(coco_images, "--stills", "-o", tmp_path / "out.json", "--render",
+                    tmp_path / "o.mp4")
     assert result.exit_code == 2 and "needs a video" in result.output
 
 

@@ -1,11 +1,11 @@
 """Which frames are scored, the people in each with a head size, their PCKh distances and matches."""
 
-import re
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .. import posetrack
+from ..video import natural_order
 from .reader import EvaluationError, box_head_size
 
 PCKH_THRESHOLD = 0.5
@@ -87,11 +87,7 @@ def _frame_order(frames):
     """Frame indices by frame_id where every frame has one, else by natural order of names."""
     if all(frame.frame_id is not None for frame in frames):
         return sorted(range(len(frames)), key=lambda index: frames[index].frame_id)
-    return sorted(range(len(frames)), key=lambda index: _natural_order(frames[index].name))
-
-
-def _natural_order(name):
-    return [(0, int(part), "") if part.isdigit() else (1, 0, part) for part in re.split(r"(\d+)", name)]
+    return sorted(range(len(frames)), key=lambda index: natural_order(frames[index].name))
 
 
 def _median_head_size(sequence):

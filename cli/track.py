@@ -250,6 +250,7 @@ def run(video_path, output, options, *, output_format="json", render=None, start
 
     from tqdm import tqdm
 
+    from staf_deploy.kernels import compile_seconds
     from staf_deploy.pipeline import Tracker
     from staf_deploy.prefetch import prefetched
     from staf_deploy.video import VideoError, open_source
@@ -273,6 +274,7 @@ def run(video_path, output, options, *, output_format="json", render=None, start
     with contextlib.ExitStack() as outputs:
         writer, overlay = _open_outputs(outputs, output_format, output, render, source,
                                         tracker.card)
+        compiling = outputs.enter_context(compile_seconds())
         bar = tqdm(total=total, unit="frame", disable=quiet or not sys.stderr.isatty(),
                    desc=Path(video_path).name, dynamic_ncols=True)
         # Closed on the way out, a stop included, so that the reader thread has ended before
@@ -297,7 +299,9 @@ def run(video_path, output, options, *, output_format="json", render=None, start
         for finished in filter(None, (writer, overlay)):
             finished.finish()
         _raise_if_stopped()
-    elapsed = time.perf_counter() - started
+    # A first run compiles the decoder's kernels (seconds, once): timed apart from the fps.
+    compiled = compiling()
+    elapsed = time.perf_counter() - started - compiled
     found = (f"{frames_done} images, {statistics.mean(people_per_frame):.1f} people per image"
              if source.stills else
              f"{frames_done} frames, {statistics.mean(people_per_frame):.1f} people per frame, "
@@ -308,7 +312,11 @@ def run(video_path, output, options, *, output_format="json", render=None, start
         chosen = f" (auto at {source.fps:g} fps)" if options.stride == "auto" else ""
         strided = (f"; stride {stride}{chosen}: the network ran on {frames_run} of "
                    f"{frames_done} frames")
-    return (f"{found}, {frames_done / elapsed:.1f} fps on {tracker.network.engine}{strided}; "
+    engine = tracker.network.engine
+    why = f" ({engine.reason})" if engine.reason else ""
+    compile_note = (f"; Numba compiled the decoder's kernels first, in {compiled:.1f} s (not in "
+                    "the fps; cached for the next runs)") if compiled else ""
+    return (f"{found}, {frames_done / elapsed:.1f} fps on {engine}{why}{compile_note}{strided}; "
             f"wrote {output}"
             + (f" and {render}" if render is not None else ""))
 

@@ -8,16 +8,18 @@ onnxruntime-gpu's CUDA provider (fp32).
 `auto` decides from the model card's engine record (accuracy from `python -m bench
 precision`, speed from `python -m bench engines`): the fastest provider and precision that
 passed their accuracy check for that model, where they are available here; CUDA first where it
-is installed; onnxruntime's CPU provider in fp32 where the card has no record.
+is installed; onnxruntime's CPU provider in fp32 where the card has no record. The Engine it
+returns says why (Engine.reason), and where a provider cannot run here, `unavailable` says why.
 """
 
 import functools
 import json
 import os
+import platform
 import tempfile
 import warnings
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 PROVIDERS = ("auto", "cpu", "openvino", "cuda")
 PRECISIONS = ("auto", "fp32", "fp16", "bf16", "int8")
@@ -25,6 +27,8 @@ OPENVINO_EP = "OpenVINOExecutionProvider"
 OPENVINO_PRECISION_HINTS = {"fp32": "f32", "fp16": "f16", "bf16": "bf16"}
 OPENVINO_CAPABILITIES = {"fp16": "FP16", "bf16": "BF16"}
 INSTALL_OPENVINO = "pip install onnxruntime-ep-openvino (x86-64 Linux or Windows)"
+CPUINFO = "/proc/cpuinfo"  # Linux's; elsewhere the platform module says who made the CPU
+CPU_VENDORS = {"GenuineIntel": "Intel", "AuthenticAMD": "AMD", "HygonGenuine": "Hygon"}
 
 
 class EngineError(Exception):
@@ -35,31 +39,67 @@ class EngineError(Exception):
 class Engine:
     provider: str  # cpu, openvino or cuda
     precision: str  # fp32 or bf16
+    reason: str = field(default="", compare=False)  # why auto chose it; "" where asked for
 
     def __str__(self):
         return f"{self.provider} {self.precision}"
 
 
-@functools.cache
 def openvino_device():
-    """The OpenVINO CPU device of the plugin execution provider (registered once per process),
-    or None where it is not installed."""
+    """The OpenVINO CPU device of the plugin execution provider, or None where OpenVINO cannot
+    run here (unavailable("openvino") says why)."""
+    return _openvino()[0]
+
+
+@functools.cache
+def _openvino():
+    """(the OpenVINO CPU device, None), or (None, why OpenVINO cannot run here)."""
     import onnxruntime as ort
 
     try:
         import onnxruntime_ep_openvino
     except ImportError:
-        return None
+        return None, f"provider 'openvino' is not installed here; {INSTALL_OPENVINO}"
+    failure = _registered(onnxruntime_ep_openvino.get_library_path())
+    if failure is not None:
+        return None, failure
+    device = next((device for device in ort.get_ep_devices() if device.ep_name == OPENVINO_EP
+                   and device.ep_metadata.get("ov_device") == "CPU"), None)
+    if device is None:
+        return None, ("onnxruntime-ep-openvino is installed but its OpenVINO offers no device "
+                      f"for this {cpu_vendor()} CPU")
+    return device, None
+
+
+@functools.cache
+def _registered(library_path):
+    """None once the OpenVINO plugin at `library_path` is registered with onnxruntime (once
+    a process), else why it cannot be."""
+    import onnxruntime as ort
+
     if not hasattr(ort, "register_execution_provider_library"):
-        return None  # onnxruntime older than 1.23 cannot load plugin providers
+        return (f"onnxruntime {ort.__version__} cannot load onnxruntime-ep-openvino (1.23 and "
+                "newer can)")
     try:
-        ort.register_execution_provider_library(OPENVINO_EP,
-                                                onnxruntime_ep_openvino.get_library_path())
-    except Exception:  # a plugin built for another onnxruntime: treat as not installed
-        return None
-    return next((device for device in ort.get_ep_devices()
-                 if device.ep_name == OPENVINO_EP and device.ep_metadata.get("ov_device") == "CPU"),
-                None)
+        ort.register_execution_provider_library(OPENVINO_EP, library_path)
+    except Exception as error:  # noqa: BLE001 -- e.g. a plugin built for another onnxruntime
+        return (f"onnxruntime-ep-openvino is installed but onnxruntime {ort.__version__} "
+                f"cannot load it: {str(error).strip().splitlines()[0]}")
+    return None
+
+
+def cpu_vendor():
+    """Who made this CPU (AMD, Intel, ...): the vendor_id of /proc/cpuinfo where there is one,
+    else what the platform module says."""
+    try:
+        with open(CPUINFO, encoding="utf-8", errors="replace") as cpuinfo:
+            described = next((line.partition(":")[2] for line in cpuinfo
+                              if line.startswith("vendor_id")), "")
+    except OSError:
+        described = ""
+    described = described.strip() or platform.processor() or platform.machine()
+    return next((name for vendor_id, name in CPU_VENDORS.items() if vendor_id in described),
+                described)
 
 
 def supported_precisions(provider):
@@ -71,15 +111,22 @@ def supported_precisions(provider):
                              if name in capabilities)
 
 
-def installed(provider):
-    """Whether the provider can run here; OpenVINO's plugin is loaded only when asked about."""
+def unavailable(provider):
+    """Why the provider cannot run here (one line), or None where it can; OpenVINO's plugin is
+    loaded only when asked about."""
     if provider == "cpu":
-        return True
+        return None
     if provider == "openvino":
-        return openvino_device() is not None
+        return _openvino()[1]
     import onnxruntime as ort
 
-    return "CUDAExecutionProvider" in ort.get_available_providers()
+    return None if "CUDAExecutionProvider" in ort.get_available_providers() else \
+        "provider 'cuda' is not installed here; pip install onnxruntime-gpu"
+
+
+def installed(provider):
+    """Whether the provider can run here."""
+    return unavailable(provider) is None
 
 
 def engine_record(card):
@@ -96,18 +143,19 @@ def choose_engine(card, provider="auto", precision="auto"):
     if precision not in PRECISIONS:
         raise EngineError(f"unknown precision {precision!r}; expected {', '.join(PRECISIONS)}")
     asked_for = precision
+    reason = ""
     if provider == "auto":
-        provider = _auto_provider(card, precision)
-    if not installed(provider):
-        hint = INSTALL_OPENVINO if provider == "openvino" else "pip install onnxruntime-gpu"
-        raise EngineError(f"provider {provider!r} is not installed here; {hint}")
+        provider, reason = _auto_provider(card, precision)
+    why = unavailable(provider)
+    if why is not None:
+        raise EngineError(why)
     if precision == "auto":
         precision = next((row["precision"] for row in _fastest_passed(card)
                           if row["provider"] == provider
                           and row["precision"] in supported_precisions(provider)), "fp32")
     if precision not in supported_precisions(provider):
         why = "no int8 step graph ships for this model" if precision == "int8" else \
-            f"this CPU has no {precision} support" if provider == "openvino" else \
+            _no_support(precision) if provider == "openvino" else \
             f"it runs fp32 only; {precision} needs --provider openvino" if provider == "cpu" else \
             "it runs fp32 only"
         raise EngineError(f"precision {precision} is not available on {provider} ({why}); "
@@ -117,7 +165,11 @@ def choose_engine(card, provider="auto", precision="auto"):
     if asked_for != "auto" and failed:
         warnings.warn(f"{provider} {precision} failed this model's accuracy check (its card: "
                       "measured.engines); --precision auto would not pick it")
-    return Engine(provider, precision)
+    return Engine(provider, precision, reason)
+
+
+def _no_support(precision):
+    return f"this CPU has no {precision} support"
 
 
 def _fastest_passed(card):
@@ -126,15 +178,22 @@ def _fastest_passed(card):
 
 
 def _auto_provider(card, precision):
+    """The provider auto takes for `precision` (auto or one), and why, as Engine.reason."""
     if installed("cuda"):
-        return "cuda"
+        return "cuda", "auto: CUDA is installed"
+    skipped = ""  # why the fastest engine skipped did not run here
     for row in _fastest_passed(card):
         if precision not in ("auto", row["precision"]):
             continue
-        if row["provider"] == "cpu" or (row["provider"] == "openvino" and installed("openvino")
-                                        and row["precision"] in supported_precisions("openvino")):
-            return row["provider"]
-    return "openvino" if precision in ("fp16", "bf16") and installed("openvino") else "cpu"
+        why = unavailable(row["provider"])
+        if why is None and row["precision"] not in supported_precisions(row["provider"]):
+            why = _no_support(row["precision"])
+        if why is None:
+            return row["provider"], ("auto: the fastest engine that passed this model's "
+                                     f"accuracy check and runs here{skipped}")
+        skipped = skipped or f"; {row['provider']} {row['precision']} is faster: {why}"
+    provider = "openvino" if precision in ("fp16", "bf16") and installed("openvino") else "cpu"
+    return provider, f"auto: no engine that passed this model's accuracy check runs here{skipped}"
 
 
 @contextmanager

@@ -1,12 +1,25 @@
 """Numba kernels of the decoder: heatmap peaks and the line-integral affinity score.
 
 Coordinates are grid coordinates: cell (row i, column j) has its centre at (x=j, y=i).
+Each kernel is compiled on its first call in an install and cached on disk (cache=True);
+compile_seconds measures that one-off.
 """
 
 import math
+from contextlib import contextmanager
 
 import numpy as np
 from numba import njit
+from numba.core.event import TimingListener, install_listener
+
+
+@contextmanager
+def compile_seconds():
+    """Yields a function: the seconds Numba has spent compiling kernels inside the block (0
+    where it loaded them all from its cache, as it does after a first run)."""
+    listener = TimingListener()
+    with install_listener("numba:compile", listener):
+        yield lambda: listener.duration if listener.done else 0.0
 
 
 @njit(cache=True)

@@ -1,6 +1,10 @@
 """staf-track end to end: real footage in, tracks out; bad input gets one line and an exit code."""
 
 import json
+import os
+import re
+import subprocess
+import sys
 
 import cv2
 import numpy as np
@@ -142,3 +146,23 @@ def test_staf_eval_reads_what_staf_track_writes(tmp_path):
     assert "Total" in evaluation.output and "derived" in evaluation.output.lower()
     total_ap = [line for line in evaluation.output.splitlines() if "AP" in line]
     assert total_ap and "100.0" in total_ap[-1]
+
+
+def test_the_first_run_times_compiling_the_kernels_apart_from_the_fps(tmp_path):
+    """A first run (no Numba cache) compiles the decoder's kernels for seconds: its summary
+    says so, and its fps leaves it out, so that it is about the second run's."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
+    summaries = []
+    for _ in range(2):
+        tracked = subprocess.run(
+            [sys.executable, "-m", "staf_cli.track", str(SAMPLE), "-o", str(tmp_path / "t.json"),
+             "--provider", "cpu", "--max-frames", "4", "--quiet"],
+            env=env, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        assert tracked.returncode == 0, tracked.stderr
+        summaries.append(tracked.stderr.strip().splitlines()[-1])
+    first, second = summaries
+    assert re.search(r"; Numba compiled the decoder's kernels first, in \d+\.\d s \(not in the "
+                     r"fps; cached for the next runs\)", first), first
+    assert "Numba" not in second
+    fps = [float(re.search(r"([\d.]+) fps on cpu fp32", summary)[1]) for summary in summaries]
+    assert fps[0] > fps[1] / 2.5, summaries  # with the compiling in, a fifth or less

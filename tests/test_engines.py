@@ -1,5 +1,9 @@
 """Provider and precision choice, fallback and refusal; OpenVINO bf16 fields against fp32."""
 
+import platform
+import sys
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -29,7 +33,8 @@ RECORD = card_with([row("cpu", "fp32", True, 88.0), row("openvino", "fp32", True
 def installed(monkeypatch):
     """Pretend exactly these providers (and OpenVINO precisions) are installed here."""
     def install(providers, openvino_precisions=("fp32", "fp16", "bf16")):
-        monkeypatch.setattr(engines, "installed", lambda provider: provider in providers)
+        monkeypatch.setattr(engines, "unavailable", lambda provider: None
+                            if provider in providers else f"no {provider} here")
         monkeypatch.setattr(engines, "supported_precisions",
                             lambda p: tuple(openvino_precisions) if p == "openvino" else ("fp32",))
     return install
@@ -79,10 +84,72 @@ def test_cuda_comes_first_where_installed(installed):
     assert choose_engine(RECORD) == Engine("cuda", "fp32")
 
 
-def test_missing_openvino_says_how_to_install_it(installed):
+def test_auto_says_why(installed):
+    installed(["cpu", "openvino"])
+    assert choose_engine(RECORD).reason == \
+        "auto: the fastest engine that passed this model's accuracy check and runs here"
+    installed(["cpu", "openvino"], openvino_precisions=("fp32",))
+    assert choose_engine(RECORD).reason.endswith("; openvino bf16 is faster: this CPU has no "
+                                                 "bf16 support")
     installed(["cpu"])
-    with pytest.raises(EngineError, match="pip install onnxruntime-ep-openvino"):
+    assert choose_engine(RECORD).reason.endswith("; openvino bf16 is faster: no openvino here")
+    assert choose_engine({}).reason == \
+        "auto: no engine that passed this model's accuracy check runs here"
+    installed(["cpu", "cuda"])
+    assert choose_engine(RECORD).reason == "auto: CUDA is installed"
+    assert choose_engine(RECORD, provider="cpu").reason == ""
+
+
+@pytest.fixture
+def openvino_here(monkeypatch):
+    """OpenVINO looked for afresh, here and after the test (onnxruntime's device list, the
+    plugin's import and the CPU's vendor as the test sets them)."""
+    engines._openvino.cache_clear()
+    yield monkeypatch
+    monkeypatch.undo()
+    engines._openvino.cache_clear()
+
+
+def test_missing_openvino_says_how_to_install_it(openvino_here):
+    openvino_here.setitem(sys.modules, "onnxruntime_ep_openvino", None)  # its import fails
+    with pytest.raises(EngineError, match="provider 'openvino' is not installed here; "
+                                          "pip install onnxruntime-ep-openvino"):
         choose_engine(RECORD, provider="openvino")
+    assert choose_engine(RECORD) == Engine("cpu", "fp32")
+
+
+@pytest.mark.skipif(engines.openvino_device() is None, reason="needs onnxruntime-ep-openvino")
+def test_openvino_without_a_device_for_this_cpu_says_so(openvino_here, tmp_path):
+    """As on an AMD CPU: the plugin loads, but its device list has no CPU device."""
+    import onnxruntime as ort
+
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 25\n")
+    openvino_here.setattr(engines, "CPUINFO", str(cpuinfo))
+    gpu_only = [SimpleNamespace(ep_name="CPUExecutionProvider", ep_metadata={}),
+                SimpleNamespace(ep_name=engines.OPENVINO_EP, ep_metadata={"ov_device": "GPU"})]
+    openvino_here.setattr(ort, "get_ep_devices", lambda: gpu_only)
+    why = "onnxruntime-ep-openvino is installed but its OpenVINO offers no device for this AMD CPU"
+    with pytest.raises(EngineError) as refused:
+        choose_engine(RECORD, provider="openvino")
+    assert str(refused.value) == why
+    chosen = choose_engine(RECORD)
+    assert chosen == Engine("cpu", "fp32")
+    assert chosen.reason.endswith(f"; openvino bf16 is faster: {why}")
+
+
+@pytest.mark.parametrize("cpuinfo, vendor", [
+    ("vendor_id\t: GenuineIntel\nmodel name\t: Intel(R) Xeon(R)\n", "Intel"),
+    ("vendor_id\t: AuthenticAMD\n", "AMD"),
+    ("vendor_id\t: SomeoneElse\n", "SomeoneElse"),
+    (None, platform.processor() or platform.machine()),
+])
+def test_cpu_vendor(monkeypatch, tmp_path, cpuinfo, vendor):
+    path = tmp_path / "cpuinfo"
+    if cpuinfo is not None:
+        path.write_text(cpuinfo)
+    monkeypatch.setattr(engines, "CPUINFO", str(path))
+    assert engines.cpu_vendor() == vendor
 
 
 @pytest.mark.parametrize("provider, precision, why", [

@@ -2,9 +2,11 @@
 
 import numpy as np
 import pytest
+from numba import njit
 
 from staf_export.field_rendering import render_heatmaps
-from staf_deploy.kernels import find_peaks, line_integral, number_of_samples, score_segments
+from staf_deploy.kernels import (
+    compile_seconds, find_peaks, line_integral, number_of_samples, score_segments)
 
 
 def reference_peaks(heatmaps, threshold):
@@ -196,3 +198,16 @@ def test_score_pose_links_matches_scoring_every_link():
     assert len(expected) > 2
     assert list(zip(pair, link)) == [e[:2] for e in expected]
     np.testing.assert_allclose(scores, [e[2] for e in expected], rtol=1e-6)
+
+
+def test_compile_seconds_counts_compiling_and_not_running_a_compiled_kernel():
+    @njit
+    def twice(value):
+        return 2 * value
+
+    with compile_seconds() as compiling:
+        assert twice(2) == 4
+    assert compiling() > 0
+    with compile_seconds() as compiling:
+        assert twice(3) == 6
+    assert compiling() == 0.0

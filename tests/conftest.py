@@ -47,6 +47,19 @@ def frames_from(path, count):
             for frame in synthetic.read_frames(path, count)]
 
 
+def write_frames(folder, count, name="{:06d}.jpg"):
+    """The sample's first `count` frames as images in `folder` (made), each named
+    name.format(its number); the folder."""
+    import cv2
+
+    folder.mkdir(parents=True, exist_ok=True)
+    capture = cv2.VideoCapture(str(SAMPLE))
+    for number in range(count):
+        cv2.imwrite(str(folder / name.format(number)), capture.read()[1])
+    capture.release()
+    return folder
+
+
 def run(*args):
     """staf-track in this process, quiet: its result and its output's lines."""
     from click.testing import CliRunner

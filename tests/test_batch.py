@@ -8,7 +8,7 @@ import sys
 import cv2
 import pytest
 
-from conftest import REPO, SAMPLE
+from conftest import REPO, SAMPLE, write_frames
 from staf_deploy.batch import BatchInputError, collect_inputs, output_names
 
 
@@ -64,13 +64,7 @@ def test_a_folder_of_frames_is_tracked_as_one_video(tmp_path):
     from staf_deploy.batch import track_one
     from staf_deploy.pipeline import TrackOptions
 
-    (frames,) = make_clips(tmp_path, count=1, frames=4)
-    folder = tmp_path / "walkers"
-    folder.mkdir()
-    capture = cv2.VideoCapture(str(frames))
-    for number in range(4):
-        cv2.imwrite(str(folder / f"{number}.png"), capture.read()[1])
-    capture.release()
+    folder = write_frames(tmp_path / "walkers", 4)
     out = tmp_path / "walkers.json"
     record = track_one(str(folder), str(out), "json", TrackOptions(provider="cpu", height=128),
                        fps=5.0)

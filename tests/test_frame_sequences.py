@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import SAMPLE, SHARED_DATA, run
+from conftest import SAMPLE, SHARED_DATA, run, write_frames
 from staf_deploy.video import (
     ImageSource, VideoError, open_source, sequence_images, source_name)
 
@@ -94,11 +94,7 @@ def test_a_bad_frame_of_a_sequence_is_an_error(tmp_path, damage, message):
 def sample_frames(tmp_path_factory):
     """The sample's first FRAMES frames as lossless PNGs frame0.png ... frame29.png (natural
     order is not name order), and the sample tracked over them."""
-    folder = tmp_path_factory.mktemp("walkers")
-    capture = cv2.VideoCapture(str(SAMPLE))
-    for number in range(FRAMES):
-        cv2.imwrite(str(folder / f"frame{number}.png"), capture.read()[1])
-    capture.release()
+    folder = write_frames(tmp_path_factory.mktemp("walkers"), FRAMES, "frame{}.png")
     video = folder.parent / "video.json"
     result, _ = run(SAMPLE, "-o", video, "--provider", "cpu", "--max-frames", FRAMES)
     assert result.exit_code == 0, result.output

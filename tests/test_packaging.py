@@ -14,10 +14,9 @@ import zipfile
 from fnmatch import fnmatch
 from pathlib import Path
 
-import cv2
 import pytest
 
-from conftest import REPO, SAMPLE
+from conftest import REPO, write_frames
 
 tomllib = pytest.importorskip("tomllib")  # Python 3.11 on
 
@@ -127,12 +126,7 @@ def test_every_console_script_runs_from_the_wheel(wheel_venv, tmp_path, script):
 @pytest.mark.slow
 def test_staf_eval_gt_scores_what_the_installed_staf_track_writes(wheel_venv, tmp_path):
     """The README's PoseTrack pair: a folder of frames tracked, then scored with --gt."""
-    frames = tmp_path / "000001_mpii_walkers"
-    frames.mkdir()
-    capture = cv2.VideoCapture(str(SAMPLE))
-    for number in range(3):
-        cv2.imwrite(str(frames / f"{number:06d}.jpg"), capture.read()[1])
-    capture.release()
+    frames = write_frames(tmp_path / "000001_mpii_walkers", 3)
     pred = tmp_path / "pred.json"
     tracked = run_installed(wheel_venv, tmp_path, "staf-track", frames, "-o", pred,
                             "--format", "posetrack18", "--provider", "cpu", "--quiet")

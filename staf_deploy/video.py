@@ -132,13 +132,14 @@ def open_video(path, fps=None):
 
 
 class ImageSource:
-    """Image files: the frames of one video (a frame sequence, timed at `fps`) or, with
-    stills, photos of their own (each tracked as a first frame: TrackOptions.stills).
+    """Image files: the frames of one video (a frame sequence, timed at `fps`, default
+    ASSUMED_FPS) or, with stills, photos of their own (each tracked as a first frame:
+    TrackOptions.stills).
 
     info() also names every image ("frame_names"), for the writers that say which image a
     pose is in."""
 
-    def __init__(self, path, names, fps=ASSUMED_FPS, stills=False):
+    def __init__(self, path, names, fps=None, stills=False):
         self.path = path
         self.names = names  # paths of the images, in order
         self.stills = stills
@@ -148,7 +149,7 @@ class ImageSource:
                 f"{path}: not an image, or in a format that cannot be read" if len(names) == 1
                 else f"{path}: none of its {len(names)} images can be read")
         self.height, self.width = first.shape[:2]  # the first readable image's
-        self.fps = 0.0 if stills else fps
+        self.fps = 0.0 if stills else fps or ASSUMED_FPS
         self.frame_count = len(names)
 
     def info(self):
@@ -231,16 +232,16 @@ def _listed(folder):
 
 def open_source(path, stills=False, fps=None):
     """What `path` names, opened. A frame sequence (a folder of images, a printf pattern or a
-    glob: sequence_images) is one video's frames, timed at `fps` (default ASSUMED_FPS), or
-    with `stills` photos of their own (ImageSource); an image file is a photo; anything else
-    is a video file or URL (VideoSource, timed at `fps` where given)."""
+    glob: sequence_images) is one video's frames, timed at `fps`, or with `stills` photos of
+    their own (ImageSource); an image file is a photo; anything else is a video file or URL
+    (VideoSource, timed at `fps` where given)."""
     path = os.fspath(path)
     if is_image_file(path):
         return ImageSource(path, [path], stills=True)
     names = sequence_images(path)
     if names is None:
         return open_video(path, fps)
-    return ImageSource(path, names, fps=fps or ASSUMED_FPS, stills=stills)
+    return ImageSource(path, names, fps=fps, stills=stills)
 
 
 def source_name(path):

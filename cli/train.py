@@ -94,6 +94,8 @@ import click
 @click.option("--distillation", type=click.FloatRange(0), default=None,
               help="With --coco: weight of the L2 to the pretrained network's own fields on "
                    "each crop (default 0).")
+@click.option("--batch", type=click.IntRange(1), default=None,
+              help="With --coco: crops a step (default 4).")
 @click.option("--labelled", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="With --coco: also early-stop on these human-labelled sets (shared/data/"
                    "labelled), never trained on.")
@@ -105,8 +107,8 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
          image_mode_iterations, image_mode_share, teacher_scale, foreground_weight,
          teacher_flip, teacher_multi_scale, teacher_targets, trained_stages, learning_rate,
          recurrent_stage, first_frame_depth, more_scenes, init_graph, coco, teacher_labels,
-         pseudo_labels, teacher_share, backbone_rate, l2_sp, distillation, labelled, seed,
-         cache):
+         pseudo_labels, teacher_share, backbone_rate, l2_sp, distillation, batch, labelled,
+         seed, cache):
     """Train Model II's recurrent stage (Image Mode, then Video Mode with long unrolls and
     recovery from corrupted state) and then its TAF block; or Model III's [PAF, TAF] block and
     heatmap branch together, then its TAF block. The backbone and stage 1 stay frozen.
@@ -141,7 +143,8 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
     image_options = {"--teacher-labels": teacher_labels or None,
                      "--pseudo-labels": pseudo_labels or None,
                      "--teacher-share": teacher_share or None, "--backbone-rate": backbone_rate,
-                     "--l2-sp": l2_sp, "--distillation": distillation, "--labelled": labelled}
+                     "--l2-sp": l2_sp, "--distillation": distillation, "--batch": batch,
+                     "--labelled": labelled}
     if coco is None and any(value is not None for value in image_options.values()):
         raise click.ClickException(f"{', '.join(n for n, v in image_options.items() if v is not None)}"
                                    ": only with --coco")
@@ -150,7 +153,7 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
             raise click.ClickException("--coco trains Model I")
         train_model_one_on_images(topology, weights, coco, out_dir, spatial_steps,
                                   learning_rate, teacher_labels, pseudo_labels, teacher_share,
-                                  backbone_rate, l2_sp, distillation, labelled, seed)
+                                  backbone_rate, l2_sp, distillation, batch, labelled, seed)
         return
     if model_type == "I":
         ignored = {"--taf-steps": taf_steps, "--sequence-length": sequence_length,
@@ -350,7 +353,7 @@ def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale,
 
 def train_model_one_on_images(topology, weights, coco, out_dir, steps, learning_rate,
                               teacher_labels, pseudo_labels, teacher_share, backbone_rate,
-                              l2_sp, distillation, labelled, seed):
+                              l2_sp, distillation, batch, labelled, seed):
     """Model I end to end on human-labelled stills (and teacher-labelled photos); written as
     staf-I-TOPOLOGY-coco18.onnx and training.json."""
     from staf_export.export import build_step, export_step, model_card, sha256_of
@@ -363,7 +366,7 @@ def train_model_one_on_images(topology, weights, coco, out_dir, steps, learning_
     import numpy as np
 
     chosen = {"steps": steps, "learning_rate": learning_rate, "backbone_rate": backbone_rate,
-              "l2_sp": l2_sp, "distillation": distillation}
+              "l2_sp": l2_sp, "distillation": distillation, "batch": batch}
     config = ImageTrainingConfig(seed=seed, teacher_share=teacher_share,
                                  **{k: v for k, v in chosen.items() if v is not None})
     log = lambda message: click.echo(message, err=True)

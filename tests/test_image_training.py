@@ -208,7 +208,7 @@ def test_training_keeps_the_weights_the_held_out_figures_liked_best(model_one):
     labelled = LabelledImage(path, person17(250, 80, 280)[None], np.zeros((0, 4), np.float32),
                              np.zeros((0, 2), np.float32), "human")
     assert image is not None
-    config = ImageTrainingConfig(steps=4, batch=1, evaluate_every=2, backbone_after=2,
+    config = ImageTrainingConfig(steps=4, batch=1, evaluations=2, backbone_after=0.5,
                                  learning_rate=1e-3, backbone_rate=1e-4, distillation=1.0,
                                  augmentation=Augmentation(crop=128, height=240))
     scores = iter([5.0, 7.0, 6.0])  # step 0, step 2, step 4: step 2 is best

@@ -4,12 +4,13 @@ pseudo-labels (image_labels.py).
 Each step draws a batch of augmented crops and takes the L2 of every one of the six stages'
 PAFs and heatmaps against the drawn targets (OpenPose's intermediate supervision), each grid
 cell weighted by the crop's loss weights, so that people nobody labelled are not taught as
-background. The stages train first; after `backbone_after` steps the backbone joins at its own,
-lower rate. Two guards against forgetting what the pretrained network knows: L2-SP, the squared
+background. The stages train first; after `backbone_after` of the steps the backbone joins at
+its own, lower rate. Two guards against forgetting what the pretrained network knows: L2-SP, the squared
 distance of the weights to the pretrained ones, and distillation, the L2 of the last stage's
 fields to the pretrained network's own on the same crop. Every `evaluate_every` steps the
-caller's `evaluate` scores the model on held-out images; the best weights by its "select"
-figure are kept (early stopping on held-out AP, not on the training loss).
+caller's `evaluate` scores the model on held-out images, before training and `evaluations`
+times along it; the best weights by its "select" figure are kept (early stopping on held-out
+AP, not on the training loss).
 """
 
 import copy
@@ -31,11 +32,11 @@ class ImageTrainingConfig:
     batch: int = 4
     learning_rate: float = 5e-5  # the stages', Adam, halved at 50 % and 80 % of the steps
     backbone_rate: float = 5e-6  # 0: the backbone stays frozen
-    backbone_after: int = 300  # steps of the stages alone before the backbone joins
+    backbone_after: float = 0.25  # of the steps: the stages alone, before the backbone joins
     l2_sp: float = 0.0  # weight of sum((w - w_pretrained)^2)
     distillation: float = 0.0  # weight of the last stage's L2 to the pretrained fields
     teacher_share: float = 0.0  # of the samples: photos labelled by the teacher alone
-    evaluate_every: int = 200
+    evaluations: int = 4  # evenly spaced over the steps, the last at the end
     augmentation: Augmentation = field(default_factory=Augmentation)
 
     def describe(self):
@@ -149,10 +150,13 @@ def train_on_images(step, samples, config, evaluate=None, log=print):
     if best["figures"] is not None:
         log(f"step 0: {best['figures']}")
     every = max(config.steps // 40, 1)
+    backbone_from = int(config.backbone_after * config.steps)
+    evaluate_at = {round(config.steps * (k + 1) / config.evaluations)
+                   for k in range(config.evaluations)}
     for iteration in range(1, config.steps + 1):
         factor = 0.5 ** sum(iteration > m for m in milestones)
         optimiser.param_groups[0]["lr"] = config.learning_rate * factor
-        if config.backbone_rate and iteration > config.backbone_after:
+        if config.backbone_rate and iteration > backbone_from:
             for parameter in backbone:
                 parameter.requires_grad = True
             optimiser.param_groups[1]["lr"] = config.backbone_rate * factor
@@ -171,7 +175,7 @@ def train_on_images(step, samples, config, evaluate=None, log=print):
                 f"{np.mean([h['loss'] for h in recent]):.6f}  guard "
                 f"{np.mean([h['guard'] for h in recent]):.6f}  "
                 f"({time.perf_counter() - started:.0f} s)")
-        if evaluate and (iteration % config.evaluate_every == 0 or iteration == config.steps):
+        if evaluate and iteration in evaluate_at:
             step.eval()
             figures = evaluate(step)
             history[-1]["held_out"] = figures

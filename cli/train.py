@@ -96,6 +96,13 @@ import click
                    "each crop (default 0).")
 @click.option("--batch", type=click.IntRange(1), default=None,
               help="With --coco: crops a step (default 4).")
+@click.option("--calibrated-targets", is_flag=True,
+              help="With --coco: draw the targets at the pretrained network's own scale (its "
+                   "peaks are about half as high as OpenPose's targets), fitted on the first "
+                   "crops.")
+@click.option("--keep", type=click.Choice(["best", "last"]), default=None,
+              help="With --coco: write the weights that scored best on the held-out sets "
+                   "(default), or the last ones (to measure what training did).")
 @click.option("--labelled", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="With --coco: also early-stop on these human-labelled sets (shared/data/"
                    "labelled), never trained on.")
@@ -107,8 +114,8 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
          image_mode_iterations, image_mode_share, teacher_scale, foreground_weight,
          teacher_flip, teacher_multi_scale, teacher_targets, trained_stages, learning_rate,
          recurrent_stage, first_frame_depth, more_scenes, init_graph, coco, teacher_labels,
-         pseudo_labels, teacher_share, backbone_rate, l2_sp, distillation, batch, labelled,
-         seed, cache):
+         pseudo_labels, teacher_share, backbone_rate, l2_sp, distillation, batch,
+         calibrated_targets, keep, labelled, seed, cache):
     """Train Model II's recurrent stage (Image Mode, then Video Mode with long unrolls and
     recovery from corrupted state) and then its TAF block; or Model III's [PAF, TAF] block and
     heatmap branch together, then its TAF block. The backbone and stage 1 stay frozen.
@@ -144,6 +151,7 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
                      "--pseudo-labels": pseudo_labels or None,
                      "--teacher-share": teacher_share or None, "--backbone-rate": backbone_rate,
                      "--l2-sp": l2_sp, "--distillation": distillation, "--batch": batch,
+                     "--calibrated-targets": calibrated_targets or None, "--keep": keep,
                      "--labelled": labelled}
     if coco is None and any(value is not None for value in image_options.values()):
         raise click.ClickException(f"{', '.join(n for n, v in image_options.items() if v is not None)}"
@@ -153,7 +161,8 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
             raise click.ClickException("--coco trains Model I")
         train_model_one_on_images(topology, weights, coco, out_dir, spatial_steps,
                                   learning_rate, teacher_labels, pseudo_labels, teacher_share,
-                                  backbone_rate, l2_sp, distillation, batch, labelled, seed)
+                                  backbone_rate, l2_sp, distillation, batch,
+                                  calibrated_targets, keep or "best", labelled, seed)
         return
     if model_type == "I":
         ignored = {"--taf-steps": taf_steps, "--sequence-length": sequence_length,
@@ -353,7 +362,8 @@ def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale,
 
 def train_model_one_on_images(topology, weights, coco, out_dir, steps, learning_rate,
                               teacher_labels, pseudo_labels, teacher_share, backbone_rate,
-                              l2_sp, distillation, batch, labelled, seed):
+                              l2_sp, distillation, batch, calibrated_targets, keep, labelled,
+                              seed):
     """Model I end to end on human-labelled stills (and teacher-labelled photos); written as
     staf-I-TOPOLOGY-coco18.onnx and training.json."""
     from staf_export.export import build_step, export_step, model_card, sha256_of
@@ -368,6 +378,7 @@ def train_model_one_on_images(topology, weights, coco, out_dir, steps, learning_
     chosen = {"steps": steps, "learning_rate": learning_rate, "backbone_rate": backbone_rate,
               "l2_sp": l2_sp, "distillation": distillation, "batch": batch}
     config = ImageTrainingConfig(seed=seed, teacher_share=teacher_share,
+                                 calibrated_targets=calibrated_targets,
                                  **{k: v for k, v in chosen.items() if v is not None})
     log = lambda message: click.echo(message, err=True)
     try:
@@ -406,7 +417,8 @@ def train_model_one_on_images(topology, weights, coco, out_dir, steps, learning_
     out_dir.mkdir(exist_ok=True)
     step = build_step("I", topology, graph_path=weights)
     started = time.perf_counter()
-    history, best = train_on_images(step, Samples(human, photos, config), config, evaluate, log)
+    history, best = train_on_images(step, Samples(human, photos, config), config, evaluate, log,
+                                    keep)
     seconds = time.perf_counter() - started
     training = {
         "status": "trained end to end on human-labelled stills"
@@ -428,13 +440,14 @@ def train_model_one_on_images(topology, weights, coco, out_dir, steps, learning_
         "config": config.describe(),
         "seconds": round(seconds),
         "best": best,
+        "weights_kept": keep,
         "held_out_curve": [h for h in history if "held_out" in h],
         "command": "staf-train " + " ".join(sys.argv[1:]),
     }
     path = out_dir / f"staf-I-{topology}-coco18.onnx"
     export_step(step, path, model_card(step, sha256_of(weights), training))
     (out_dir / "training.json").write_text(json.dumps(training, indent=2))
-    log(f"wrote {path}: best at step {best['step']} {best['figures']} "
+    log(f"wrote {path} ({keep} weights): best at step {best['step']} {best['figures']} "
         f"({time.perf_counter() - started:.0f} s)")
 
 

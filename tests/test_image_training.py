@@ -252,3 +252,28 @@ def test_staf_train_coco_refuses_missing_teacher_labels_in_one_line(tmp_path, pa
     result = CliRunner().invoke(staf_train, ["--model", "II-B"] + common[2:] +
                                 ["--coco", str(TRAIN_COCO)])
     assert result.exit_code == 1 and "--coco trains Model I" in result.output
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (TRAIN_COCO / "person_keypoints.json").is_file(),
+                    reason="no shared/data/train/coco")
+def test_targets_can_be_drawn_at_the_pretrained_networks_own_scale(model_one):
+    from staf_export.image_labels import read_coco
+    from staf_export.image_training import ImageTrainingConfig, Samples, fitted_target_scales
+
+    images, by_image = read_coco(TRAIN_COCO)
+    training = coco_split(images)[0][:4]
+    labels = {f"coco/{image['file_name']}": teacher_image([], []) for image in training}
+    human = human_labelled(TRAIN_COCO, training, by_image, labels, PseudoLabelRules(), False)
+    config = ImageTrainingConfig(batch=2, augmentation=Augmentation(crop=256, height=368))
+    paf_scale, heatmap_scale = fitted_target_scales(model_one, Samples(human, [], config),
+                                                    crops=4)
+    # The pretrained network's fields peak well under OpenPose's targets, but point the same way.
+    assert 0.1 < paf_scale < 0.9 and 0.1 < heatmap_scale < 0.9
+    scaled = Augmentation(crop=256, height=368, paf_scale=0.5, heatmap_scale=0.25)
+    image = cv2.imread(str(human[0].path))
+    _, plain, _ = training_sample(image, human[0], np.random.default_rng(0), config.augmentation)
+    _, halved, _ = training_sample(image, human[0], np.random.default_rng(0), scaled)
+    assert np.allclose(halved[:38], 0.5 * plain[:38])
+    assert np.allclose(halved[38:-1], 0.25 * plain[38:-1])
+    assert np.allclose(halved[-1], 1 - halved[38:-1].max(axis=0))

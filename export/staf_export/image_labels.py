@@ -169,6 +169,10 @@ class Augmentation:
     sigma: float = 1.0  # grid cells: heatmap Gaussians
     paf_width: float = 1.0  # grid cells: a PAF's half-width
     mask_radius: float = 1.5  # grid cells around a masked point
+    # Drawn PAFs and heatmaps are scaled by these: 1 as OpenPose draws them, or the network's
+    # own calibration (image_training.fitted_target_scales).
+    paf_scale: float = 1.0
+    heatmap_scale: float = 1.0
 
 
 def crop_matrix(image_shape, centre, rng, augmentation):
@@ -239,9 +243,12 @@ def training_sample(image, labelled, rng, augmentation=Augmentation()):
         crop = colour_jitter(crop, rng)
     grid = (len(range(0, a.crop, STRIDE)),) * 2
     people = coco18_people(labelled.people, matrix, mirror, a.crop)
+    heatmaps = render_heatmaps(people, grid, a.sigma)
+    heatmaps[:-1] *= a.heatmap_scale
+    heatmaps[-1] = 1 - heatmaps[:-1].max(axis=0)
     targets = np.concatenate([
-        render_pafs(people, COCO18["limbs"], grid, a.paf_width, COCO18["paf_channels"]),
-        render_heatmaps(people, grid, a.sigma)])
+        a.paf_scale * render_pafs(people, COCO18["limbs"], grid, a.paf_width,
+                                  COCO18["paf_channels"]), heatmaps])
     weights = np.ones(grid, np.float32)
     for box in labelled.masked_boxes:
         corners = to_grid(transform_points([[box[0], box[1]], [box[2], box[1]],

@@ -36,6 +36,7 @@ class ImageTrainingConfig:
     l2_sp: float = 0.0  # weight of sum((w - w_pretrained)^2)
     distillation: float = 0.0  # weight of the last stage's L2 to the pretrained fields
     teacher_share: float = 0.0  # of the samples: photos labelled by the teacher alone
+    calibrated_targets: bool = False  # draw targets at the pretrained network's own scale
     evaluations: int = 4  # evenly spaced over the steps, the last at the end
     augmentation: Augmentation = field(default_factory=Augmentation)
 
@@ -124,14 +125,35 @@ class Guards:
         return total
 
 
-def train_on_images(step, samples, config, evaluate=None, log=print):
+def fitted_target_scales(step, samples, crops=48):
+    """(PAF scale, heatmap scale): the least-squares factors that bring targets drawn as
+    OpenPose draws them to the network's own outputs on `crops` training crops (the
+    pretrained network's peaks are about half as high as such targets)."""
+    dots, squares = np.zeros(2), np.zeros(2)
+    with torch.no_grad():
+        for _ in range(-(-crops // samples.config.batch)):
+            image, targets, weights = samples.batch()
+            pafs, heatmaps = step.multi_stage(step.backbone(image))
+            parts = [(pafs, targets[:, :step.paf_channels]),
+                     (heatmaps[:, :-1], targets[:, step.paf_channels:-1])]
+            for n, (output, target) in enumerate(parts):
+                dots[n] += float((output * target * weights).sum())
+                squares[n] += float((target * target * weights).sum())
+    return tuple(float(x) for x in np.round(dots / squares, 3))
+
+
+def train_on_images(step, samples, config, evaluate=None, log=print, keep="best"):
     """Train Model I's stages, then its backbone too; the history (losses, held-out figures)
-    and the best evaluation. The step is left with the best weights by evaluate's "select"
-    figure (the last weights when there is no evaluation)."""
+    and the best evaluation. With keep "best", the step is left with the best weights by
+    evaluate's "select" figure; with "last" (or without evaluation), with the last ones."""
     if step.model_type != "I":
         raise ValueError(f"this trainer trains Model I, not Model {step.model_type}")
     torch.set_flush_denormal(True)
     torch.manual_seed(config.seed)
+    if config.calibrated_targets:
+        scales = fitted_target_scales(step, samples)
+        config.augmentation.paf_scale, config.augmentation.heatmap_scale = scales
+        log(f"targets drawn at the network's scale: PAFs x{scales[0]}, heatmaps x{scales[1]}")
     guards = Guards(step, config)
     stages = [p for p in step.stages.parameters()]
     backbone = [p for p in step.backbone.parameters()]
@@ -183,7 +205,7 @@ def train_on_images(step, samples, config, evaluate=None, log=print):
             if figures["select"] > best["figures"]["select"]:
                 best = {"figures": figures, "step": iteration,
                         "weights": copy.deepcopy(step.state_dict())}
-    if evaluate:
+    if evaluate and keep == "best":
         step.load_state_dict(best["weights"])
     step.eval()
     for parameter in step.parameters():

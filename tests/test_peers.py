@@ -54,3 +54,19 @@ def test_movenet_finds_the_two_walkers_on_the_beach():
     assert np.all(np.diff(scores) <= 0)
     hips = keypoints[:2, 11:13, :2].mean(axis=1)  # the two best: the walkers at the lower left
     assert np.all((hips[:, 0] > 100) & (hips[:, 0] < 300) & (hips[:, 1] > 650) & (hips[:, 1] < 800))
+
+
+def test_the_teacher_cascade_is_a_peer_that_finds_the_people_in_a_still():
+    from bench.peers import TEACHERS
+
+    if not (TEACHERS / "movenet-thunder.onnx").exists():
+        with pytest.raises(PeerUnavailable):
+            PEERS["teacher cascade"]()
+        return
+    image = cv2.imread(str(REPO.parent / "shared" / "data" / "kite.jpg"))
+    keypoints, scores = PEERS["teacher cascade"]().detect(image)
+    assert keypoints.shape[1:] == (17, 3) and len(keypoints) == len(scores) >= 2
+    assert np.all(np.diff(scores) <= 0)
+    sure = keypoints[0][keypoints[0][:, 2] > 0.3]
+    assert len(sure) >= 10
+    assert (sure[:, 0] <= image.shape[1]).all() and (sure[:, 1] <= image.shape[0]).all()

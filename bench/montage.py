@@ -17,6 +17,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from staf_deploy.video import open_video
+
 from .common import default_model
 
 
@@ -27,13 +29,7 @@ def overlay_frames(video, model, max_frames, count):
         subprocess.run([sys.executable, "-m", "staf_cli.track", str(video), "-o",
                         str(Path(folder) / "tracks.json"), "--model", str(model), "--render",
                         str(overlay), "--max-frames", str(max_frames), "--quiet"], check=True)
-        capture = cv2.VideoCapture(str(overlay))
-        frames = []
-        while True:
-            ok, frame = capture.read()
-            if not ok:
-                break
-            frames.append(frame)
+        frames = [frame for _, _, frame in open_video(overlay).frames()]
     wanted = np.linspace(0, len(frames) - 1, count).round().astype(int)
     return [(int(i), frames[i]) for i in wanted]
 

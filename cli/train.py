@@ -133,7 +133,7 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     import torch
 
-    from staf_export.export import build_step, export_step, model_card, sha256_of, step_from_graph
+    from staf_export.export import build_step, sha256_of, step_from_graph
     from staf_export.footage import HELD_OUT, TRAINING_STILLS
     from staf_export.training import (Labeller, TrainingConfig, build_dataset, describe,
                                       final_loss, held_out_footage, held_out_losses,
@@ -153,9 +153,9 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
                      "--l2-sp": l2_sp, "--distillation": distillation, "--batch": batch,
                      "--calibrated-targets": calibrated_targets or None, "--keep": keep,
                      "--labelled": labelled}
-    if coco is None and any(value is not None for value in image_options.values()):
-        raise click.ClickException(f"{', '.join(n for n, v in image_options.items() if v is not None)}"
-                                   ": only with --coco")
+    given = [name for name, value in image_options.items() if value is not None]
+    if coco is None and given:
+        raise click.ClickException(f"{', '.join(given)}: only with --coco")
     if coco is not None:
         if model_type != "I":
             raise click.ClickException("--coco trains Model I")
@@ -262,9 +262,7 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
     if init_graph is not None:
         training["started_from"] = {"graph": init_graph.name, "sha256": sha256_of(init_graph),
                                     "training": card["training"]}
-    path = out_dir / f"staf-{model}-coco18.onnx"
-    export_step(step, path, model_card(step, sha256_of(weights), training))
-    (out_dir / "training.json").write_text(json.dumps(training, indent=2))
+    path = write_trained(step, out_dir, model, weights, training)
     log(f"wrote {path} in {time.perf_counter() - started:.0f} s")
 
 
@@ -354,9 +352,7 @@ def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale,
         "held_out_curve": [h for h in history if "held_out" in h],
         "command": "staf-train " + " ".join(sys.argv[1:]),
     }
-    path = out_dir / f"staf-I-{topology}-coco18.onnx"
-    export_step(step, path, model_card(step, sha256_of(weights), training))
-    (out_dir / "training.json").write_text(json.dumps(training, indent=2))
+    path = write_trained(step, out_dir, f"I-{topology}", weights, training)
     log(f"wrote {path} in {time.perf_counter() - started:.0f} s")
 
 
@@ -366,7 +362,7 @@ def train_model_one_on_images(topology, weights, coco, out_dir, steps, learning_
                               seed):
     """Model I end to end on human-labelled stills (and teacher-labelled photos); written as
     staf-I-TOPOLOGY-coco18.onnx and training.json."""
-    from staf_export.export import build_step, export_step, model_card, sha256_of
+    from staf_export.export import build_step
     from staf_export.image_labels import (PseudoLabelRules, coco_split, human_labelled,
                                           read_coco, teacher_labelled)
     from staf_export.image_training import ImageTrainingConfig, Samples, train_on_images
@@ -444,11 +440,19 @@ def train_model_one_on_images(topology, weights, coco, out_dir, steps, learning_
         "held_out_curve": [h for h in history if "held_out" in h],
         "command": "staf-train " + " ".join(sys.argv[1:]),
     }
-    path = out_dir / f"staf-I-{topology}-coco18.onnx"
-    export_step(step, path, model_card(step, sha256_of(weights), training))
-    (out_dir / "training.json").write_text(json.dumps(training, indent=2))
+    path = write_trained(step, out_dir, f"I-{topology}", weights, training)
     log(f"wrote {path} ({keep} weights): best at step {best['step']} {best['figures']} "
         f"({time.perf_counter() - started:.0f} s)")
+
+
+def write_trained(step, out_dir, model, weights, training):
+    """staf-MODEL-coco18.onnx with its card, and training.json, in out_dir; the graph's path."""
+    from staf_export.export import export_step, model_card, sha256_of
+
+    path = out_dir / f"staf-{model}-coco18.onnx"
+    export_step(step, path, model_card(step, sha256_of(weights), training))
+    (out_dir / "training.json").write_text(json.dumps(training, indent=2))
+    return path
 
 
 if __name__ == "__main__":

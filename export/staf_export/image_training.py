@@ -1,16 +1,15 @@
-"""Model I trained end to end on labelled stills: COCO's human labels, then the teacher's
-pseudo-labels (image_labels.py).
+"""Model I trained end to end on labelled stills: COCO's human labels, then the teacher's pseudo-
+labels (image_labels.py).
 
-Each step draws a batch of augmented crops and takes the L2 of every one of the six stages'
-PAFs and heatmaps against the drawn targets (OpenPose's intermediate supervision), each grid
-cell weighted by the crop's loss weights, so that people nobody labelled are not taught as
+Each step draws a batch of augmented crops and takes the L2 of every one of the six stages' PAFs
+and heatmaps against the drawn targets (OpenPose's intermediate supervision), each grid cell
+weighted by the crop's loss weights, so that people nobody labelled are not taught as
 background. The stages train first; after `backbone_after` of the steps the backbone joins at
-its own, lower rate. Two guards against forgetting what the pretrained network knows: L2-SP, the squared
-distance of the weights to the pretrained ones, and distillation, the L2 of the last stage's
-fields to the pretrained network's own on the same crop. Every `evaluate_every` steps the
-caller's `evaluate` scores the model on held-out images, before training and `evaluations`
-times along it; the best weights by its "select" figure are kept (early stopping on held-out
-AP, not on the training loss).
+its own, lower rate. Two guards against forgetting what the pretrained network knows: L2-SP, the
+squared distance of the weights to the pretrained ones, and distillation, the L2 of the last
+stage's fields to the pretrained network's own on the same crop. The caller's `evaluate` scores
+the model on held-out images before training and `evaluations` times along it; the best weights by its "select" figure are kept (early stopping on held-out AP,
+not on the training loss).
 """
 
 import copy

@@ -257,7 +257,6 @@ def main(model, weights, data, out_dir, spatial_steps, taf_steps, sequence_lengt
         "held_out_losses_after": after,
         "held_out_curve": {phase: [h for h in rows if "held_out" in h]
                            for phase, rows in history.items()},
-        "command": "staf-train " + " ".join(sys.argv[1:]),
     }
     if init_graph is not None:
         training["started_from"] = {"graph": init_graph.name, "sha256": sha256_of(init_graph),
@@ -350,7 +349,6 @@ def distil_model_one(topology, weights, data, out_dir, steps, flip, multi_scale,
         "held_out_loss_before": before,
         "held_out_loss_after": after,
         "held_out_curve": [h for h in history if "held_out" in h],
-        "command": "staf-train " + " ".join(sys.argv[1:]),
     }
     path = write_trained(step, out_dir, f"I-{topology}", weights, training)
     log(f"wrote {path} in {time.perf_counter() - started:.0f} s")
@@ -438,7 +436,6 @@ def train_model_one_on_images(topology, weights, coco, out_dir, steps, learning_
         "best": best,
         "weights_kept": keep,
         "held_out_curve": [h for h in history if "held_out" in h],
-        "command": "staf-train " + " ".join(sys.argv[1:]),
     }
     path = write_trained(step, out_dir, f"I-{topology}", weights, training)
     log(f"wrote {path} ({keep} weights): best at step {best['step']} {best['figures']} "
@@ -446,9 +443,11 @@ def train_model_one_on_images(topology, weights, coco, out_dir, steps, learning_
 
 
 def write_trained(step, out_dir, model, weights, training):
-    """staf-MODEL-coco18.onnx with its card, and training.json, in out_dir; the graph's path."""
+    """staf-MODEL-coco18.onnx with its card, and training.json, in out_dir, the training record
+    with the command that made it; the graph's path."""
     from staf_export.export import export_step, model_card, sha256_of
 
+    training = dict(training, command="staf-train " + " ".join(sys.argv[1:]))
     path = out_dir / f"staf-{model}-coco18.onnx"
     export_step(step, path, model_card(step, sha256_of(weights), training))
     (out_dir / "training.json").write_text(json.dumps(training, indent=2))

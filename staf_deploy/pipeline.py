@@ -195,10 +195,7 @@ class Tracker:
         tafs = None if self._first_of_shot else fields.tafs
         self._first_of_shot = False
         poses = self.decoder(fields.heatmaps, fields.pafs, tafs, self.poses.previous_poses())
-        keypoints = fields.to_source(poses.keypoints)
-        # Sub-pixel peaks next to the padding can land a fraction past the frame's edge.
-        np.clip(keypoints[..., 0], 0, frame.shape[1] - 1, out=keypoints[..., 0])
-        np.clip(keypoints[..., 1], 0, frame.shape[0] - 1, out=keypoints[..., 1])
+        keypoints = fields.to_source(poses.keypoints, frame.shape)
         started = _lap(timings, "decode", started)
         looks = None
         if self.appearance_parts is not None:

@@ -37,12 +37,16 @@ class Fields:
     tafs: np.ndarray  # (2 * links, h, w)
     grid_to_source: float  # source pixels per grid cell
 
-    def to_source(self, keypoints):
-        """Grid [x, y, c] -> source-frame pixels; a cell's centre is its stride block's centre."""
+    def to_source(self, keypoints, frame_shape):
+        """Grid [x, y, c] -> pixels of the source frame (of `frame_shape`); a cell's centre is
+        its stride block's centre. Sub-pixel peaks next to the padding can land a fraction past
+        the frame's edge: they are clipped to it."""
         out = keypoints.copy()
         found = out[..., 2] > 0
         out[..., :2] = (out[..., :2] + 0.5) * self.grid_to_source - 0.5
         out[~found] = 0
+        np.clip(out[..., 0], 0, frame_shape[1] - 1, out=out[..., 0])
+        np.clip(out[..., 1], 0, frame_shape[0] - 1, out=out[..., 1])
         return out
 
 

@@ -28,6 +28,9 @@ HELD_OUT_EVERY = 8  # every eighth image of train/coco/, by id, is held out
 # COCO-18 keypoint k is COCO-17 keypoint COCO18_FROM_17[k]; the neck (-1) is made.
 COCO18_FROM_17 = np.array([COCO17.index(name) if name in COCO17 else -1
                            for name in COCO18["keypoints"]])
+MAPPED = COCO18_FROM_17 >= 0
+NECK = COCO18["keypoints"].index("neck")
+SHOULDERS = [COCO17.index("left_shoulder"), COCO17.index("right_shoulder")]
 MIRRORED_17 = np.array([COCO17.index(name.replace("left", "@").replace("right", "left")
                                      .replace("@", "right")) for name in COCO17])
 
@@ -203,16 +206,14 @@ def coco18_people(people17, matrix, mirror, crop):
     """(N, 18, 3) COCO-18 people in crop grid coordinates; absent or outside: zeros."""
     people17 = people17[:, MIRRORED_17] if mirror else people17
     grid = len(range(0, crop, STRIDE))
+    xy = to_grid(transform_points(people17[..., :2], matrix)).reshape(len(people17), 17, 2)
+    present = people17[..., 2] > 0
     people = np.zeros((len(people17), len(COCO18_FROM_17), 3), np.float32)
-    for n, person in enumerate(people17):
-        xy = to_grid(transform_points(person[:, :2], matrix))
-        present = person[:, 2] > 0
-        mapped = COCO18_FROM_17 >= 0
-        people[n, mapped, :2] = xy[COCO18_FROM_17[mapped]]
-        people[n, mapped, 2] = present[COCO18_FROM_17[mapped]]
-        shoulders = [COCO17.index("left_shoulder"), COCO17.index("right_shoulder")]
-        if present[shoulders].all():
-            people[n, COCO18["keypoints"].index("neck")] = [*xy[shoulders].mean(axis=0), 1]
+    people[:, MAPPED, :2] = xy[:, COCO18_FROM_17[MAPPED]]
+    people[:, MAPPED, 2] = present[:, COCO18_FROM_17[MAPPED]]
+    both = present[:, SHOULDERS].all(axis=1)
+    people[both, NECK, :2] = xy[both][:, SHOULDERS].mean(axis=1)
+    people[both, NECK, 2] = 1
     inside = (people[..., :2] >= 0).all(axis=-1) & (people[..., :2] <= grid - 1).all(axis=-1)
     people[~inside | (people[..., 2] <= 0)] = 0
     return people

@@ -103,11 +103,13 @@ class Guards:
 
     def __init__(self, step, config):
         self.config = config
-        self.pretrained = copy.deepcopy(step).eval()
-        for parameter in self.pretrained.parameters():
-            parameter.requires_grad = False
-        self.anchors = {name: parameter.detach().clone()
-                        for name, parameter in step.named_parameters()}
+        if config.distillation:
+            self.pretrained = copy.deepcopy(step).eval()
+            for parameter in self.pretrained.parameters():
+                parameter.requires_grad = False
+        if config.l2_sp:
+            self.anchors = {name: parameter.detach().clone()
+                            for name, parameter in step.named_parameters()}
 
     def loss(self, step, image, outputs):
         total = torch.zeros(())

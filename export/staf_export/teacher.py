@@ -96,8 +96,7 @@ class Teacher:
         for n, box in enumerate(boxes):
             if box[4] >= min_keypoints_box:
                 keypoints[n] = self.keypoints_in_box(image, box)
-        scores = boxes[:, 4] * keypoints[:, :, 2].mean(axis=1) if len(boxes) else \
-            np.zeros(0, np.float32)
+        scores = boxes[:, 4] * keypoints[:, :, 2].mean(axis=1)
         order = np.argsort(-scores, kind="stable")
         return keypoints[order], scores[order], boxes[order]
 

@@ -116,7 +116,5 @@ class TorchStills:
             pafs, heatmaps = self.step.multi_stage(self.step.backbone(tensor))
         fields = Fields(heatmaps[0].numpy(), pafs[0].numpy(), None, self.stride / scale)
         poses = self.decoder(fields.heatmaps, fields.pafs)
-        keypoints = fields.to_source(poses.keypoints)
-        np.clip(keypoints[..., 0], 0, frame.shape[1] - 1, out=keypoints[..., 0])
-        np.clip(keypoints[..., 1], 0, frame.shape[0] - 1, out=keypoints[..., 1])
-        return to_coco17(keypoints, self.slots), poses.scores
+        return to_coco17(fields.to_source(poses.keypoints, frame.shape), self.slots), \
+            poses.scores

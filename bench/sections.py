@@ -11,7 +11,8 @@ SECTIONS = {"latency": "bench.latency", "e2e": "bench.e2e", "decoder": "bench.de
             "framerate": "bench.framerate", "heldout": "bench.heldout",
             "memory": "bench.memory", "live": "bench.live",
             "precision": "bench.precision", "engines": "bench.engines",
-            "labelled": "bench.labelled", "stride": "bench.stride", "peers": "bench.peers"}
+            "labelled": "bench.labelled", "stride": "bench.stride", "peers": "bench.peers",
+            "scale_band": "bench.scale_band", "adaptive_scale": "bench.adaptive_scale"}
 INTERFACE = ("TITLE", "add_arguments", "run", "section")
 
 

@@ -63,6 +63,28 @@ class StrideType(click.ParamType):
         return stride
 
 
+class HeightType(click.ParamType):
+    """--height's value: auto, or input pixels from 64 to MAX_HEIGHT (staf-batch takes it too)."""
+
+    name = "auto|PIXELS"
+
+    def convert(self, value, param, ctx):
+        if value is None or value == "auto":
+            return None
+        try:
+            height = int(value)
+        except (TypeError, ValueError):
+            height = 0
+        if not 64 <= height <= MAX_HEIGHT:
+            self.fail(f"{value!r} is neither auto nor a height from 64 to {MAX_HEIGHT}", param, ctx)
+        return height
+
+
+HEIGHT_HELP = ("Network input height in pixels, fixed; auto: chosen from the people seen, from "
+               "the model card's ladder of heights (the card's 368 for a model without one).")
+BUDGET_HELP = ("With --height auto: the network pixels a frame may cost on average, as a "
+               "multiple of one pass at the card's default height (368); the summary says what "
+               "was spent. --flip doubles it, --multi-scale about quintuples it.")
 FPS_HELP = (f"Frames a second of a frame sequence (a folder of images, a %d pattern or a glob; "
             f"default {ASSUMED_FPS:g}), or of a video file in place of what it says: the "
             "output's times and its video header's fps, and the tracking's clock (--stride "
@@ -93,8 +115,10 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
               help="Network arithmetic. fp16 and bf16 run on OpenVINO on CPUs that have them; "
               "auto: the fastest precision that passed the model card's accuracy check (else "
               "fp32).")
-@click.option("--height", type=click.IntRange(64, MAX_HEIGHT), default=None,
-              help="Network input height in pixels (default: the model card's, 368).")
+@click.option("--height", type=HeightType(), default="auto", show_default=True,
+              help=HEIGHT_HELP)
+@click.option("--budget", type=click.FloatRange(0, min_open=True), default=2.0,
+              show_default=True, help=BUDGET_HELP)
 @click.option("--multi-scale", is_flag=True,
               help="Average the fields at 2x, 1x and 0.5x the height (the paper's MS; ~5x slower).")
 @click.option("--flip", is_flag=True,
@@ -126,7 +150,8 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
 @click.option("--retry-for", type=click.FloatRange(0), default=10.0, show_default=True,
               help="Live sources: seconds to keep reopening a stream that stalls or drops.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def main(video, output, model, provider, precision, height, multi_scale, flip, stride, fps,
+def main(video, output, model, provider, precision, height, budget, multi_scale, flip, stride,
+         fps,
          stills, output_format, render, start, max_frames, reacquire_seconds, no_shot_detection,
          quiet, duration, retry_for):
     """Track the 2D pose of everyone in VIDEO and write the tracks to OUTPUT.
@@ -169,7 +194,8 @@ def main(video, output, model, provider, precision, height, multi_scale, flip, s
     try:
         with _stopping_on_signals():
             options = track_options(model, provider, precision, height, multi_scale, flip,
-                                    reacquire_seconds, no_shot_detection, stride=stride)
+                                    reacquire_seconds, no_shot_detection, stride=stride,
+                                    budget=budget)
             if live:
                 summary = run_live(video, output, options, output_format=output_format,
                                    render=render, max_frames=max_frames, duration=duration,
@@ -222,7 +248,7 @@ def _stopping_on_signals():
 
 
 def track_options(model, provider, precision, height, multi_scale, flip, reacquire_seconds,
-                  no_shot_detection, stride=1):
+                  no_shot_detection, stride=1, budget=2.0):
     """The TrackOptions staf-track's options ask for."""
     from staf_deploy.pipeline import TrackOptions
     from staf_deploy.tracks import TrackerOptions
@@ -230,8 +256,8 @@ def track_options(model, provider, precision, height, multi_scale, flip, reacqui
     tracker = TrackerOptions() if reacquire_seconds is None else \
         TrackerOptions(reacquire_seconds=reacquire_seconds)
     return TrackOptions(model=model, provider=provider, precision=precision, height=height,
-                        multi_scale=multi_scale, flip=flip, detect_shots=not no_shot_detection,
-                        stride=stride, tracker=tracker)
+                        budget=budget, multi_scale=multi_scale, flip=flip,
+                        detect_shots=not no_shot_detection, stride=stride, tracker=tracker)
 
 
 def _checking_for_stops(frames):
@@ -316,8 +342,9 @@ def run(video_path, output, options, *, output_format="json", render=None, start
     why = f" ({engine.reason})" if engine.reason else ""
     compile_note = (f"; Numba compiled the decoder's kernels first, in {compiled:.1f} s (not in "
                     "the fps; cached for the next runs)") if compiled else ""
-    return (f"{found}, {frames_done / elapsed:.1f} fps on {engine}{why}{compile_note}{strided}; "
-            f"wrote {output}"
+    scaled = f"; {tracker.passes.summary()}" if tracker.scale is not None else ""
+    return (f"{found}, {frames_done / elapsed:.1f} fps on {engine}{why}{compile_note}{strided}"
+            f"{scaled}; wrote {output}"
             + (f" and {render}" if render is not None else ""))
 
 

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .scale import ScaleCard
+
 CARD_KEY = "staf_card"
 CARD_FORMAT = "staf-step/1"
 FIELD_NAMES = ("heatmaps", "pafs", "tafs")
@@ -69,6 +71,9 @@ class ModelCard:
     # Models II and III: the runtime starts the state afresh every this many steps (a keyframe,
     # as at a shot change), so that the recurrent fields cannot drift for long; None: never.
     keyframe_every: int | None = None
+    # Where the network is good and the heights it may run at (staf_deploy.scale); None: the
+    # card has no `scale` entry, and the model runs at one fixed height.
+    scale: ScaleCard | None = None
 
     @classmethod
     def from_json(cls, text):
@@ -85,7 +90,9 @@ class ModelCard:
                    state=tuple(StateSpec(spec["input"], spec["output"], tuple(spec["shape"]))
                                for spec in card["state"]),
                    outputs={name: list(card["outputs"][name]) for name in FIELD_NAMES}, raw=card,
-                   keyframe_every=card.get("keyframe_every"))
+                   keyframe_every=card.get("keyframe_every"),
+                   scale=ScaleCard.from_dict(card["scale"], card["skeleton"]["keypoints"])
+                   if "scale" in card else None)
 
     @property
     def model_info(self):
@@ -184,6 +191,9 @@ def check_card(card):
     _expect(keyframe_every is None or card["model_type"] != "I",
             "'keyframe_every' is for Models II and III (Model I keeps no fields to refresh)")
 
+    if "scale" in card:
+        _check_scale(card["scale"], keypoints, stride)
+
     # Optional: the engines that passed an accuracy check (staf_deploy.engines reads them).
     measured = card.get("measured", {})
     _expect(isinstance(measured, dict), "'measured' must be an object")
@@ -194,6 +204,29 @@ def check_card(card):
         and isinstance(row.get("precision"), str)
         and isinstance(row.get("step_ms", 0), (int, float)) for row in rows),
         "'measured.engines.rows' must list objects with a provider and a precision")
+
+
+def _check_scale(scale, keypoints, stride):
+    """The optional `scale` entry (staf_deploy.scale.ScaleCard), written by bench scale_band."""
+    _expect(isinstance(scale, dict), "'scale' must be an object")
+    limbs = scale.get("size_limbs")
+    _expect(isinstance(limbs, list) and limbs and all(
+        isinstance(pair, list) and len(pair) == 2 and all(name in keypoints for name in pair)
+        for pair in limbs), "'scale.size_limbs' must be pairs of the skeleton's keypoint names")
+    shares = scale.get("limb_per_height")
+    _expect(isinstance(shares, list) and len(shares) == len(limbs) and all(
+        isinstance(v, (int, float)) and v > 0 for v in shares),
+        "'scale.limb_per_height' must be a positive number per size limb")
+    band, best = scale.get("person_height_band"), scale.get("best_person_height")
+    _expect(isinstance(band, list) and len(band) == 2 and all(
+        isinstance(v, (int, float)) and v > 0 for v in band) and band[0] < band[1],
+        "'scale.person_height_band' must be [smallest, largest] network pixels")
+    _expect(isinstance(best, (int, float)) and band[0] <= best <= band[1],
+            "'scale.best_person_height' must lie in the band")
+    heights = scale.get("heights")
+    _expect(isinstance(heights, list) and heights and all(
+        _is_count(h) and h % stride == 0 for h in heights),
+        f"'scale.heights' must be input heights, multiples of the stride {stride}")
 
 
 def grid_sizes(card, grid):

@@ -16,7 +16,8 @@ from .appearance import describe, part_keypoints
 from .interpolation import interpolated_frame
 from .poses import Decoder, DecoderOptions, Poses
 from .results import FrameResult, Person
-from .step import NetworkStep
+from .scale import HeightChooser, PassLog, cost, fitting_height, nearest, person_sizes
+from .step import NetworkStep, network_input_size
 from .tracks import Detections, PoseTracker, TrackerOptions
 from .video import ASSUMED_FPS, ShotChangeDetector
 
@@ -33,9 +34,13 @@ class TrackOptions:
     model: path of a STAF step graph (None: the shipped Model I-B).
     provider, precision: the engine (staf_deploy.engines); "auto" takes the fastest one that
     passed its accuracy check in the model card and is installed here.
-    height: network input height (None: the model card's); multi_scale also runs 2x and 0.5x
-    that height and averages the fields (the paper's MS: 736, 368, 184); flip also runs the
-    mirror image and averages its fields, mirrored back (flip-test averaging).
+    height: a fixed network input height; None: the height follows the people
+    (staf_deploy.scale) where the model card has a `scale` entry, else the card's default.
+    budget: with the height following the people, the network pixels a frame may cost on
+    average, relative to one pass at the card's default height.
+    multi_scale also runs 2x and 0.5x the height and averages the fields (the paper's MS: 736,
+    368, 184); flip also runs the mirror image and averages its fields, mirrored back
+    (flip-test averaging).
     threads: onnxruntime intra-op threads (0: its default).
     detect_shots: reset the recurrent state at a detected shot change (the tracklets are kept
     for re-identification by looks, unless tracker.keep_tracks_at_shot_change is False).
@@ -53,6 +58,7 @@ class TrackOptions:
     provider: str = "auto"
     precision: str = "auto"
     height: int | None = None
+    budget: float = 2.0
     multi_scale: bool = False
     flip: bool = False
     threads: int = 0
@@ -67,6 +73,8 @@ class TrackOptions:
         if self.stride != "auto" and (not isinstance(self.stride, int) or self.stride < 1):
             raise ValueError(f"stride must be a whole number of at least 1 or 'auto', not "
                              f"{self.stride!r}")
+        if not self.budget > 0:
+            raise ValueError(f"budget must be a positive number, not {self.budget!r}")
         if self.stills and self.stride not in (1, "auto"):
             raise ValueError("stride applies to a video; stills are photos of their own")
 
@@ -96,12 +104,21 @@ class Tracker:
             if options.reidentify_by_appearance and not options.stills else None
         self.shots = ShotChangeDetector() if options.detect_shots and not options.stills else None
         self.shot_changes = 0
+        # The adaptive scale: the model card's, unless a height is fixed.
+        self.scale = self.card.scale if options.height is None else None
+        self.chooser = HeightChooser(self.scale, self.card.default_height, options.budget) \
+            if self.scale is not None and not options.stills else None
+        self.passes = PassLog(self.card.default_height)
+        self._grid_to_source = None
         self._clock = None
         self._first_of_shot = True
 
     def reset(self):
         self.network.reset()
         self.poses.reset()
+        if self.chooser is not None:
+            self.chooser.reset()
+        self._grid_to_source = None
         self._clock = None
         self._first_of_shot = True
         if self.shots is not None:
@@ -189,14 +206,24 @@ class Tracker:
             self._clock += 1.0 / ASSUMED_FPS
         timings = {}
         started = clock.perf_counter()
-        fields = self.network(frame)
+        self.passes.frames += 1
+        if self.scale is not None and self.options.stills:
+            fields, discovery = self._photo_fields(frame), None
+        else:
+            height, discovery = self.chooser.next_passes() if self.chooser else (None, None)
+            fields = self.network(frame, height)
+            self.passes.ran(self._run_heights(height, self.options.flip))
+        self._follow_grid(fields.grid_to_source)
         started = _lap(timings, "network", started)
         # The first frame of a shot has no previous frame for its TAFs to link from.
         tafs = None if self._first_of_shot else fields.tafs
         self._first_of_shot = False
         poses = self.decoder(fields.heatmaps, fields.pafs, tafs, self.poses.previous_poses())
-        keypoints = fields.to_source(poses.keypoints, frame.shape)
         started = _lap(timings, "decode", started)
+        if discovery is not None:
+            poses = self._with_discovered(frame, poses, fields.grid_to_source, discovery)
+            started = _lap(timings, "discovery", started)
+        keypoints = fields.to_source(poses.keypoints, frame.shape)
         looks = None
         if self.appearance_parts is not None:
             looks = describe(frame, keypoints, self.appearance_parts)
@@ -207,8 +234,93 @@ class Tracker:
         # A person too small to start a tracklet and matched to none (id -1) is not reported.
         people = [Person(id=int(i), score=float(s), keypoints=k.astype(np.float32))
                   for i, s, k in zip(tracked.ids, tracked.scores, keypoints) if i >= 0]
+        if self.chooser is not None:
+            self.chooser.update(self._sizes([p.keypoints for p in people]),
+                                self._scale_per_height(frame.shape))
         return FrameResult(index=index, time=time, people=people,
                            detections=Poses(keypoints, poses.scores), timings=timings)
+
+    def _run_heights(self, height, flip):
+        """The input heights of a pass's runs at base `height`, mirrored ones included."""
+        heights = self.network.heights(height)
+        return heights * 2 if flip else heights
+
+    def _follow_grid(self, grid_to_source):
+        """Where the input height changed, the tracklets move to the new grid."""
+        if self._grid_to_source is not None and grid_to_source != self._grid_to_source:
+            self.poses.rescale(self._grid_to_source / grid_to_source)
+        self._grid_to_source = grid_to_source
+
+    def _sizes(self, keypoints):
+        """Each pose's size (staf_deploy.scale.person_sizes), in the keypoints' units."""
+        return person_sizes(np.reshape(keypoints, (len(keypoints), -1, 3)),
+                            self.scale.size_limbs, self.scale.limb_per_height)
+
+    def _scale_per_height(self, frame_shape):
+        """Network pixels per source pixel, per unit of input height, for this frame."""
+        default = self.card.default_height
+        return network_input_size(*frame_shape[:2], default, self.card.stride)[0] / default
+
+    def _photo_fields(self, frame):
+        """A photo's fields: a cheap first pass at half the default height finds the people,
+        then a pass at the height that fits them (the largest the budget pays for where the
+        first pass found no one), mirrored too where the budget pays for both. The budget
+        counts plain passes: --flip and --multi-scale multiply what each pass runs."""
+        default, budget = self.card.default_height, self.options.budget
+        first_height = nearest(self.scale.heights, default / 2)
+        first = self.network(frame, first_height, fresh=True, flip=self.options.flip)
+        self.passes.ran(self._run_heights(first_height, self.options.flip), "first pass")
+        found = self.decoder(first.heatmaps, first.pafs)
+        left = budget - cost(first_height, default)
+        affordable = [h for h in self.scale.heights if cost(h, default) <= left] \
+            or [first_height]
+        sizes = self._sizes(first.to_source(found.keypoints, frame.shape))
+        height = fitting_height(sizes, self._scale_per_height(frame.shape), self.scale)
+        height = nearest(affordable, height or max(affordable))
+        flip = self.options.flip or 2 * cost(height, default) <= left
+        if height == first_height and flip == self.options.flip:
+            return first
+        self.passes.ran(self._run_heights(height, flip), "flipped" if flip else "")
+        return self.network(frame, height, fresh=True, flip=flip)
+
+    def _with_discovered(self, frame, poses, grid_to_source, height):
+        """The poses, with those that a fresh pass at the finer `height` finds where none of
+        them is (moved to the main pass's grid), strongest first."""
+        fields = self.network(frame, height, fresh=True, flip=False)
+        self.passes.ran(self._run_heights(height, False), "discovery")
+        found = self.decoder(fields.heatmaps, fields.pafs)
+        if len(found.keypoints) == 0:
+            return poses
+        keypoints = found.keypoints.copy()
+        present = keypoints[:, :, 2] > 0
+        factor = fields.grid_to_source / grid_to_source
+        keypoints[:, :, :2] = np.where(present[..., None],
+                                       (keypoints[:, :, :2] + 0.5) * factor - 0.5, 0.0)
+        new = ~covered(keypoints, poses.keypoints)
+        if not new.any():
+            return poses
+        all_keypoints = np.concatenate([poses.keypoints, keypoints[new]])
+        scores = np.concatenate([poses.scores, found.scores[new]])
+        order = np.argsort(-scores, kind="stable")
+        return Poses(all_keypoints[order], scores[order])
+
+
+def covered(poses, others, margin=0.2):
+    """(N,) whether most of each pose's keypoints lie in the box of one of `others` (grown by
+    `margin` of its size on every side): a person `others` already has."""
+    if len(others) == 0:
+        return np.zeros(len(poses), bool)
+    present = others[:, :, 2] > 0
+    x, y = others[:, :, 0], others[:, :, 1]
+    low = np.stack([np.where(present, x, np.inf).min(1), np.where(present, y, np.inf).min(1)], 1)
+    high = np.stack([np.where(present, x, -np.inf).max(1),
+                     np.where(present, y, -np.inf).max(1)], 1)
+    grow = margin * np.maximum(high - low, 1.0).max(axis=1, keepdims=True)
+    low, high = low - grow, high + grow
+    points, found = poses[:, None, :, :2], poses[:, None, :, 2] > 0  # (N, 1, K, 2), (N, 1, K)
+    inside = ((points >= low[None, :, None]) & (points <= high[None, :, None])).all(-1) & found
+    share = inside.sum(-1) / np.maximum(found.sum(-1), 1)  # (N, M)
+    return (share >= 0.5).any(axis=1)
 
 
 def _lap(timings, stage, started):

@@ -128,7 +128,9 @@ class NetworkStep:
     state, and its fields are resized to the first scale's grid and averaged. With flip, every
     height also runs on the mirror image, with its own state, and its fields, mirrored back
     (Mirror), are averaged in too. Where the card sets keyframe_every K, each run's state
-    starts afresh on every K-th step: a keyframe, a first frame inside the video.
+    starts afresh on every K-th step: a keyframe, a first frame inside the video. A call may
+    name another height than the last one's (the adaptive scale, staf_deploy.scale): the
+    recurrent state is then resized to the new grid, as the fields it holds would be.
     """
 
     def __init__(self, model_path, provider="auto", precision="auto", height=None,
@@ -140,12 +142,13 @@ class NetworkStep:
         self.session, self.card = open_engine_session(model_path, self.engine, threads, card)
         self.device = "cuda" if self.engine.provider == "cuda" else "cpu"
         self.stride = self.card.stride
-        base = height or self.card.default_height
-        heights = [2 * base, base, base // 2] if multi_scale else [base]
-        # Each run is (height, mirrored); with flip, every height also runs on the mirror image.
-        self.runs = [(h, mirrored) for h in heights for mirrored in ((False, True) if flip else
-                                                                      (False,))]
-        self.mirror = Mirror(self.card) if flip else None
+        self.height = height or self.card.default_height
+        self.multi_scale = multi_scale
+        # Each run is (share of the height, mirrored); with flip, every height also runs on the
+        # mirror image.
+        self.runs = [(share, mirrored) for share in ((2, 1, 0.5) if multi_scale else (1,))
+                     for mirrored in ((False, True) if flip else (False,))]
+        self.mirror = Mirror(self.card)
         self.states = [None] * len(self.runs)
         self.steps_since_start = [0] * len(self.runs)
         self.sizes_run = set()
@@ -154,14 +157,29 @@ class NetworkStep:
         """Forget the recurrent state: the next frame is a first frame (video start, new shot)."""
         self.states = [None] * len(self.runs)
 
-    def __call__(self, frame_bgr):
+    def heights(self, height=None):
+        """The input heights a frame runs at for a base `height` (None: the step's own), each
+        once (a mirrored run is at its plain run's height)."""
+        base = height or self.height
+        return [int(base * share) for share, mirrored in self.runs if not mirrored]
+
+    def __call__(self, frame_bgr, height=None, fresh=False, flip=None):
+        """The frame's Fields at `height` (None: the step's own). `fresh`: a pass of its own,
+        from a first frame's state, that leaves the video's state as it was. `flip` (with
+        fresh): whether to add the mirror image's runs, whatever the step's own flip."""
+        runs = [(int((height or self.height) * share), mirrored)
+                for share, mirrored in self.runs]
+        if fresh and flip is not None:
+            runs = [(h, m) for h, m in runs if not m]
+            runs += [(h, True) for h, _ in runs] if flip else []
         inputs = {}  # a height's network input, shared by its plain and its mirrored run
-        for height, _ in self.runs:
-            if height not in inputs:
-                inputs[height] = network_image(frame_bgr, height, self.stride)
-        runs = [self._run_scale(i, frame_bgr.shape, inputs[height], height, mirrored)
-                for i, (height, mirrored) in enumerate(self.runs)]
-        (fields, scale, valid), rest = runs[0], runs[1:]
+        for run_height, _ in runs:
+            if run_height not in inputs:
+                inputs[run_height] = network_image(frame_bgr, run_height, self.stride)
+        outputs = [self._run_scale(None if fresh else i, frame_bgr.shape, inputs[run_height],
+                                   run_height, mirrored)
+                   for i, (run_height, mirrored) in enumerate(runs)]
+        (fields, scale, valid), rest = outputs[0], outputs[1:]
         if rest:
             fields = [f[:, :valid[0], :valid[1]] for f in fields]
             for other, _, other_valid in rest:
@@ -170,10 +188,11 @@ class NetworkStep:
                     # A mirrored run's fields are on its own height's grid already.
                     total += field if field.shape[1:] == tuple(valid) else \
                         resize_channels(field, valid)
-            fields = [f / len(runs) for f in fields]
+            fields = [f / len(outputs) for f in fields]
         return Fields(*fields, grid_to_source=self.stride / scale)
 
     def _run_scale(self, index, frame_shape, network_input, height, mirrored):
+        """One run; `index` is the run whose state it takes and keeps, or None: a fresh pass."""
         import onnxruntime as ort
 
         image, scale, (h, w) = network_input
@@ -182,20 +201,27 @@ class NetworkStep:
             image = np.ascontiguousarray(image[:, :, ::-1])
         ph, pw = image.shape[1:3]
         grid = (ph // self.stride, pw // self.stride)
-        state = self.states[index]
-        first = state is None or state[0].shape()[-2:] != list(grid)
-        if first and index == 0 and h < height:
+        state = None if index is None else self.states[index]
+        first = state is None
+        if index == 0 and h < height and (first or state[0].shape()[-2:] != list(grid)):
             warnings.warn(f"a {frame_shape[1]}x{frame_shape[0]} frame is wider than "
                           f"{MAX_INPUT_ASPECT}:1: the network input is {h}x{w}, not {height} "
                           f"high, to cost no more than a {height}x{MAX_INPUT_ASPECT * height} one")
         if first:
-            self.steps_since_start[index] = 0
-        keyframe = self.card.keyframe_every and \
-            self.steps_since_start[index] % self.card.keyframe_every == 0
+            if index is not None:
+                self.steps_since_start[index] = 0
+            keyframe = False
+        else:
+            keyframe = self.card.keyframe_every and \
+                self.steps_since_start[index] % self.card.keyframe_every == 0
         if first or keyframe:
             state = [ort.OrtValue.ortvalue_from_numpy(zeros, self.device, 0)
                      for zeros in zero_state(self.card, grid)]
-        self.steps_since_start[index] += 1
+        elif state[0].shape()[-2:] != list(grid):
+            state = [ort.OrtValue.ortvalue_from_numpy(resized, self.device, 0)
+                     for resized in resized_state(self.card, state, grid)]
+        if index is not None:
+            self.steps_since_start[index] += 1
         if self.engine.provider == "openvino" and image.shape not in self.sizes_run:
             # OpenVINO's first inference at a new input size returns wrong fields for a graph
             # with an If node (Models II and III: heatmap error 0.8 against the CPU provider,
@@ -209,7 +235,8 @@ class NetworkStep:
                 check_outputs(self.card, [value.shape() for value in outputs], grid)
             except CardError as error:
                 raise ModelError(f"{self.model_path}: {error}") from None
-        self.states[index] = outputs[len(FIELD_NAMES):]
+        if index is not None:
+            self.states[index] = outputs[len(FIELD_NAMES):]
         fields = [outputs[i].numpy()[0] for i in range(len(FIELD_NAMES))]
         if mirrored:
             fields = self.mirror(*fields)
@@ -288,6 +315,20 @@ def zero_state(card, grid):
     sizes = grid_sizes(card, grid)
     return [np.zeros([sizes.get(dim, dim) for dim in spec.shape], dtype=np.float32)
             for spec in card.state]
+
+
+def resized_state(card, state, grid):
+    """The recurrent state (OrtValues) on another grid: each tensor's grid dimensions resized
+    bilinearly, its other dimensions as they are."""
+    resized = []
+    for spec, value in zip(card.state, state):
+        array = value.numpy()
+        if tuple(spec.shape[-2:]) == (f"H/{card.stride}", f"W/{card.stride}"):
+            lead = array.shape[:-2]
+            flat = array.reshape(-1, *array.shape[-2:])
+            array = resize_channels(flat, grid).reshape(*lead, *grid)
+        resized.append(np.ascontiguousarray(array, dtype=np.float32))
+    return resized
 
 
 def resize_channels(field, size):

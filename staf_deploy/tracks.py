@@ -189,6 +189,17 @@ class PoseTracker:
         self.tracks.after_cut[:] = True
         self.tracks.velocity[:] = 0.0
 
+    def rescale(self, factor):
+        """The network's grid changed by `factor` (new cells per old cell, as when the input
+        height changes): every tracklet's positions, velocities and sizes move to the new grid."""
+        tracks = self.tracks
+        found = tracks.poses[:, :, 2] > 0
+        tracks.poses[:, :, :2] = np.where(found[..., None],
+                                          (tracks.poses[:, :, :2] + 0.5) * factor - 0.5, 0.0)
+        tracks.velocity *= factor
+        tracks.height *= factor
+        tracks.size *= factor
+
     def previous_poses(self):
         """(M, K, 3) poses of the tracklets matched in the last frame of this shot: the
         decoder's input for transitivity."""

@@ -1,0 +1,216 @@
+"""The adaptive input scale (staf_deploy.scale): sizes, the height ladder, its hysteresis and
+budget, the discovery pass, the state and the tracklets carried across a change of height,
+photos' two passes, and the card's `scale` entry."""
+
+import json
+from dataclasses import replace
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import SAMPLE, SHARED_DATA, frames_from  # noqa: F401
+from staf_deploy.card import CardError, ModelCard, parse_card
+from staf_deploy.pipeline import TrackOptions, Tracker, covered
+from staf_deploy.scale import HeightChooser, PassLog, ScaleCard, cost, fitting_height, \
+    person_sizes
+from staf_deploy.step import NetworkStep, read_model_card
+from staf_deploy.tracks import PoseTracker
+from staf_models import DEFAULT_MODEL, MODELS_DIR
+
+LADDER = (152, 192, 232, 296, 368, 464, 576, 720, 896)
+CARD = ScaleCard(size_limbs=np.array([[0, 1], [1, 2], [2, 3]]),
+                 limb_per_height=np.array([0.25, 0.5, 0.25]), band=(128.0, 362.0), best=215.0,
+                 heights=LADDER)
+
+
+def slow_sizes(keypoints, limbs, shares):
+    sizes = []
+    for pose in keypoints:
+        estimates = [np.hypot(*(pose[a, :2] - pose[b, :2])) / share
+                     for (a, b), share in zip(limbs, shares) if pose[a, 2] > 0 and pose[b, 2] > 0]
+        sizes.append(float(np.median(estimates)) if estimates else 0.0)
+    return np.array(sizes)
+
+
+def test_a_size_is_the_median_over_the_found_limbs_of_length_over_share():
+    rng = np.random.default_rng(0)
+    keypoints = rng.uniform(0, 200, (40, 4, 3))
+    keypoints[..., 2] = rng.random((40, 4)) > 0.3
+    assert np.allclose(person_sizes(keypoints, CARD.size_limbs, CARD.limb_per_height),
+                       slow_sizes(keypoints, CARD.size_limbs, CARD.limb_per_height))
+    # A standing person 100 px tall: every limb at its share.
+    upright = np.array([[[0, 0, 1], [0, 25, 1], [0, 75, 1], [0, 100, 1]]], float)
+    assert person_sizes(upright, CARD.size_limbs, CARD.limb_per_height)[0] == pytest.approx(100)
+    assert person_sizes(np.zeros((0, 4, 3)), CARD.size_limbs, CARD.limb_per_height).shape == (0,)
+
+
+def test_the_fitting_height_brings_the_median_person_nearest_the_best_size():
+    frame_height = 600
+    # 100 px people in a 600 px frame: 215 network px at a height of 1290, off the ladder's top.
+    assert fitting_height(np.array([100.0]), 1 / frame_height, CARD) == 896
+    # 400 px people: 215 px at a height of 322 -> 296 (nearest by ratio).
+    assert fitting_height(np.array([400.0, 390, 410, 0]), 1 / frame_height, CARD) == 296
+    assert fitting_height(np.array([0.0]), 1 / frame_height, CARD) is None
+
+
+def test_the_height_moves_one_rung_after_patience_and_never_past_the_budget():
+    chooser = HeightChooser(CARD, 368, budget=2.0, patience=3)
+    assert chooser.height == 368
+    assert max(chooser.heights) == 464  # 576 costs 2.45x the default's pixels
+    small = np.array([60.0, 70.0])  # want the ladder's top in a 600 px frame
+    heights = []
+    for _ in range(8):
+        chooser.next_passes()
+        chooser.update(small, 1 / 600)
+        heights.append(chooser.height)
+    assert heights == [368, 368, 464, 464, 464, 464, 464, 464]
+    for _ in range(20):  # large people: down a rung every third frame, to the ladder's foot
+        chooser.update(np.array([1500.0]), 1 / 600)
+    assert chooser.height == 152
+
+
+def test_a_flapping_request_does_not_move_the_height():
+    chooser = HeightChooser(CARD, 368, budget=2.0, patience=3)
+    for n in range(30):
+        chooser.update(np.array([60.0] if n % 2 else [1500.0]), 1 / 600)
+    assert chooser.height == 368
+
+
+def test_discovery_runs_two_rungs_finer_as_often_as_the_budget_pays():
+    chooser = HeightChooser(CARD, 368, budget=2.0)
+    passes = [chooser.next_passes() for _ in range(100)]
+    assert passes[0] == (368, 576)  # the first frame has one
+    discovered = [d for _, d in passes if d is not None]
+    assert set(discovered) == {576}
+    # 1.0 of the 2.0 left each frame, a 576 pass costs 2.45: about 100 / 2.45 of them.
+    spent = sum(cost(h, 368) for h, _ in passes) + len(discovered) * cost(576, 368)
+    assert spent <= 2.0 * 100 + cost(576, 368)
+    assert len(discovered) == pytest.approx(100 / cost(576, 368), abs=2)
+
+
+def test_the_pass_log_says_which_heights_ran_and_what_they_cost():
+    log = PassLog(368)
+    log.frames = 2
+    log.ran([464])
+    log.ran([464])
+    log.ran([736], "discovery")
+    assert log.summary() == ("heights 464 x2, 736 discovery x1; "
+                             "3.6x the default's network pixels a frame")
+
+
+def test_a_pose_is_covered_when_most_of_its_keypoints_lie_in_another_box():
+    others = np.array([[[10, 10, 1], [20, 40, 1]]], np.float32)
+    inside = np.array([[11, 12, 1], [19, 30, 1]], np.float32)
+    outside = np.array([[60, 60, 1], [70, 80, 1]], np.float32)
+    half = np.array([[11, 12, 1], [70, 80, 1]], np.float32)
+    assert covered(np.stack([inside, outside, half]), others).tolist() == [True, False, True]
+    assert covered(outside[None], others[:0]).tolist() == [False]
+
+
+def test_rescaled_tracklets_keep_their_source_positions():
+    tracker = PoseTracker(2, [(0, 0), (1, 1)], 8)
+    pose = np.array([[[10.0, 20.0, 1.0], [12.0, 30.0, 0.8]]], np.float32)
+    tracker.update(__import__("staf_deploy.tracks", fromlist=["Detections"]).Detections(
+        pose, np.ones(1, np.float32)), None, 0.0)
+    old_cell, new_cell = 8 / 0.5, 8 / 0.8  # source px per grid cell at two input heights
+    before = (tracker.tracks.poses[..., :2] + 0.5) * old_cell - 0.5
+    height = tracker.tracks.height.copy()
+    tracker.rescale(old_cell / new_cell)
+    after = (tracker.tracks.poses[..., :2] + 0.5) * new_cell - 0.5
+    assert np.allclose(before, after)
+    assert np.allclose(tracker.tracks.height, height * old_cell / new_cell)
+
+
+def test_the_shipped_cards_carry_a_scale_that_parses():
+    for path in sorted(MODELS_DIR.glob("*.onnx")):
+        card = read_model_card(path)
+        assert isinstance(card, ModelCard) and card.scale is not None, path
+        low, high = card.scale.band
+        assert low < card.scale.best < high
+        assert card.default_height in card.scale.heights
+        assert len(card.scale.size_limbs) == len(card.scale.limb_per_height)
+
+
+@pytest.mark.parametrize("change, problem", [
+    (lambda s: s.update(size_limbs=[["nose", "tail"]]), "pairs of the skeleton's keypoint"),
+    (lambda s: s.update(limb_per_height=[0.1]), "a positive number per size limb"),
+    (lambda s: s.update(person_height_band=[300, 100]), "[smallest, largest]"),
+    (lambda s: s.update(best_person_height=5), "must lie in the band"),
+    (lambda s: s.update(heights=[100]), "multiples of the stride"),
+])
+def test_a_bad_scale_entry_is_one_clear_error(change, problem):
+    raw = read_model_card(DEFAULT_MODEL).raw
+    card = json.loads(json.dumps(raw))
+    change(card["scale"])
+    with pytest.raises(CardError, match=f"bad model card: 'scale.*{problem[:20]}"):
+        parse_card(json.dumps(card))
+
+
+def first_frames(count):
+    capture = cv2.VideoCapture(str(SAMPLE))
+    frames = [capture.read()[1] for _ in range(count)]
+    capture.release()
+    return frames
+
+
+@pytest.mark.parametrize("model", ["staf-I-B-coco18.onnx", "staf-II-B-coco18.onnx"])
+def test_the_state_follows_a_change_of_height_and_a_fresh_pass_leaves_it(model):
+    frames = first_frames(3)
+    plain = NetworkStep(MODELS_DIR / model, provider="cpu")
+    plain(frames[0])
+    expected = plain(frames[1], 464)  # the state resized from the 368 grid to the 464 one
+    assert expected.heatmaps.shape[1:] == (58, 78)
+    with_fresh = NetworkStep(MODELS_DIR / model, provider="cpu")
+    with_fresh(frames[0])
+    with_fresh(frames[0], 576, fresh=True, flip=True)
+    got = with_fresh(frames[1], 464)
+    for name in ("heatmaps", "pafs", "tafs"):
+        assert np.array_equal(getattr(got, name), getattr(expected, name))
+    # A fresh pass is a first frame: the same fields as a new step's first frame.
+    first = NetworkStep(MODELS_DIR / model, provider="cpu")(frames[1], 576)
+    assert np.array_equal(with_fresh(frames[1], 576, fresh=True).heatmaps, first.heatmaps)
+
+
+def tracks_over(frames, schedule):
+    tracker = Tracker(TrackOptions(provider="cpu", reidentify_by_appearance=False,
+                                   detect_shots=False))
+    schedule = iter(schedule)
+    tracker.chooser.next_passes = lambda: next(schedule)
+    results = list(tracker.track(frames, fps=10))
+    return tracker, [{p.id for p in r.people} for r in results]
+
+
+def test_ids_hold_across_a_change_of_height():
+    frames = first_frames(16)
+    tracker, switched = tracks_over(frames, [(368, None)] * 8 + [(464, None)] * 8)
+    assert tracker.passes.counts == {"368": 8, "464": 8}
+    assert len(switched[7]) >= 2 and switched[7] <= switched[8] | switched[9]
+    _, low = tracks_over(frames, [(368, None)] * 16)
+    _, high = tracks_over(frames, [(464, None)] * 16)
+    assert len(set().union(*switched)) <= max(len(set().union(*low)), len(set().union(*high)))
+
+
+def test_a_fixed_height_runs_at_that_height_alone():
+    tracker = Tracker(TrackOptions(provider="cpu", height=296))
+    assert tracker.chooser is None and tracker.scale is None
+    list(tracker.track(first_frames(2)))
+    assert tracker.network.heights() == [296]
+
+
+def test_a_photo_runs_a_first_pass_then_the_height_that_fits_its_people():
+    large = cv2.imread(str(SHARED_DATA / "astronaut.png"))  # one person filling the picture
+    small = first_frames(1)[0]  # the sample's walkers, 50-110 px in a 576 px frame
+    for image, fits in ((large, lambda h: h < 368), (small, lambda h: h > 368)):
+        tracker = Tracker(TrackOptions(provider="cpu", stills=True))
+        assert tracker.track_frame(image).people
+        names = list(tracker.passes.counts)
+        assert names[0] == "192 first pass" and len(names) == 2
+        assert fits(int(names[1].split()[0])), names
+        assert tracker.passes.pixels <= 2.0 + 1e-9
+
+
+def test_the_budget_must_be_positive():
+    with pytest.raises(ValueError, match="budget"):
+        TrackOptions(budget=0)
+    assert replace(TrackOptions(), budget=3).budget == 3

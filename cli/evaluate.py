@@ -39,6 +39,11 @@ def main(gt_path, coco_path, pred_path, json_path, no_tracking, corrected):
     Total. Where poseval would reject the input, or pair its frames otherwise, a warning on
     standard error says so. --corrected fixes all of these.
 
+    Folders (a split): the prediction files are those named as the ground truth's (staf-batch
+    --format posetrack18 writes them so); others, such as staf-batch's summary.json, are left
+    out with a note, as poseval leaves them. A ground-truth sequence without a prediction file
+    is an error, as in poseval. With more than one sequence, a row per sequence follows.
+
     With --coco GT.json, the standard COCO keypoint figures (OKS AP, AP50, AP75, AR, ...)
     through pycocotools (pip install "staf[eval]").
     """
@@ -51,9 +56,12 @@ def main(gt_path, coco_path, pred_path, json_path, no_tracking, corrected):
         return _coco(coco_path, pred_path, json_path)
     try:
         report = evaluate(gt_path, pred_path, tracking=not no_tracking,
-                          rules=Rules.CORRECTED if corrected else Rules.POSEVAL)
+                          rules=Rules.CORRECTED if corrected else Rules.POSEVAL,
+                          progress=_progress_bar)
     except EvaluationError as error:
         raise EvaluationFailed(str(error)) from None
+    for note in report["notes"]:
+        click.echo(f"note: {note}", err=True)
     for warning in report["warnings"]:
         click.echo(f"warning: {warning}", err=True)
     click.echo(format_report(report))
@@ -62,6 +70,16 @@ def main(gt_path, coco_path, pred_path, json_path, no_tracking, corrected):
             write_atomically(json_path, report_as_json(report) + "\n")
         except OutputError as error:
             raise EvaluationFailed(str(error)) from None
+
+
+def _progress_bar(sequences, total):
+    """A bar over the sequences as they are scored, on a terminal."""
+    import sys
+
+    from tqdm import tqdm
+
+    return tqdm(sequences, total=total, unit="sequence", leave=False, dynamic_ncols=True,
+                disable=total < 2 or not sys.stderr.isatty())
 
 
 def _coco(gt_path, pred_path, json_path):

@@ -9,6 +9,10 @@ A frame the network did not run on (TrackOptions.stride) has interpolated people
 marks them with "interpolated": true (on a person, a PoseTrack annotation, a COCO result) and
 the frame with "network_ran": false (on a frame, a PoseTrack image, an OpenPose file); neither
 key is written where it would say otherwise.
+
+Frames read from image files (a frame sequence, or photos) keep their files' names: the JSON
+and JSON Lines frames' "file_name", PoseTrack's file_name (posetrack.frame_file_name) and
+COCO results' file_name. A video file's frames are named by their index.
 """
 
 import contextlib
@@ -88,6 +92,7 @@ class JsonWriter(_TextFileWriter):
     def __init__(self, path, video_info, model_info, skeleton):
         self._keypoint_count = len(skeleton["keypoints"])
         self._header = _tracks_header(video_info, model_info, skeleton)
+        self._file_names = _source_file_names(video_info)
         super().__init__(path)
 
     def _start(self):
@@ -96,7 +101,7 @@ class JsonWriter(_TextFileWriter):
         self._file.write(_dumps(self._header)[:-1] + ', "frames": [')
 
     def _write(self, frame_result):
-        self._write_element(_frame_json(frame_result, self._keypoint_count))
+        self._write_element(_frame_json(frame_result, self._keypoint_count, self._file_names))
 
     def _finish(self):
         self._file.write("\n]}\n")
@@ -113,9 +118,18 @@ def _tracks_header(video_info, model_info, skeleton):
     }
 
 
-def _frame_json(frame_result, keypoint_count):
-    frame = {
-        "index": int(frame_result.index),
+def _source_file_names(video_info):
+    """Each frame's own file name, by frame index, where the frames are image files; None for
+    a video file or stream, whose frames are named by their index."""
+    files = video_info.get("frame_files")
+    return None if files is None else [os.path.basename(file) for file in files]
+
+
+def _frame_json(frame_result, keypoint_count, file_names=None):
+    frame = {"index": int(frame_result.index)}
+    if file_names is not None:
+        frame["file_name"] = file_names[frame_result.index]
+    frame |= {
         "time": round(float(frame_result.time), 3),
         "people": [_person_json(person, keypoint_count) for person in frame_result.people],
     }
@@ -163,9 +177,12 @@ class PoseTrack18Writer(_TextFileWriter):
     """COCO-style PoseTrack 2018 JSON that the official evaluator (poseval) reads unchanged.
 
     poseval takes the sequence from the folder of each image's file_name, which must be
-    PoseTrack-style, "NNNNNN_mpii_...": a video named so keeps its name, any other is called
-    "000000_mpii_{video name}". Images are "images/{sequence}/{frame:06d}.jpg" with poseval's
-    numeric ids (frame_id = id = T SSSSSS FFFF: source type, sequence number, frame). Keypoints
+    PoseTrack-style, "NNNNNN_mpii_...": a video or folder of frames named so keeps its name,
+    any other is called "000000_mpii_{name}". A frame read from an image file keeps that
+    file's name (posetrack.frame_file_name: images/val/SEQ/000001.jpg stays so); a video's
+    frames are "images/{sequence}/{index:06d}.jpg". Ids are poseval's (frame_id = id =
+    T SSSSSS FFFF: source type, sequence number, frame), the frame being the number in the
+    file names where every one is a number below 10^4 (as poseval reads it), else the index. Keypoints
     are in PoseTrack's 17 slots with its names in "categories". Every person gets a square
     "bbox_head" derived from its keypoints (posetrack.derived_head_box), flagged with
     "bbox_head_derived"; a person whose keypoints give none (fewer than two distinct PoseTrack
@@ -181,6 +198,11 @@ class PoseTrack18Writer(_TextFileWriter):
         self._sequence = _posetrack_sequence_name(sequence_name or source_name(video_info["path"]))
         self._vid_id = self._sequence.split("_")[0]
         self._first_frame_id = posetrack.first_frame_id(self._sequence)
+        files = video_info.get("frame_files")
+        self._file_names = None if files is None else \
+            [posetrack.frame_file_name(file, self._sequence) for file in files]
+        numbers = None if files is None else [posetrack.frame_number(file) for file in files]
+        self._frame_numbers = None if numbers is None or None in numbers else numbers
         self._images = []
         self._annotation_count = 0
         self._left_out = 0
@@ -191,10 +213,13 @@ class PoseTrack18Writer(_TextFileWriter):
         self._file.write('{"annotations": [')
 
     def _write(self, frame_result):
-        frame_id = self._first_frame_id + int(frame_result.index)
+        index = int(frame_result.index)
+        frame_id = self._first_frame_id + (
+            index if self._frame_numbers is None else self._frame_numbers[index])
         self._images.append({
             "id": frame_id,
-            "file_name": f"images/{self._sequence}/{int(frame_result.index):06d}.jpg",
+            "file_name": f"images/{self._sequence}/{index:06d}.jpg"
+            if self._file_names is None else self._file_names[index],
             "frame_id": frame_id,
             "vid_id": self._vid_id,
             "is_labeled": True,
@@ -302,13 +327,14 @@ class JsonLinesWriter(TrackWriter):
         self._header = _tracks_header(video_info, model_info, skeleton)
         if video_info.get("live"):
             self._header["video"]["live"] = True
+        self._file_names = _source_file_names(video_info)
         super().__init__(output)
 
     def _start(self):
         self._write_line(self._header)
 
     def _write(self, frame_result):
-        self._write_line(_frame_json(frame_result, self._keypoint_count))
+        self._write_line(_frame_json(frame_result, self._keypoint_count, self._file_names))
 
     def _write_line(self, value):
         self._output.write_line(_dumps(value))
@@ -329,7 +355,7 @@ class CocoWriter(_TextFileWriter):
 
     def __init__(self, path, video_info, model_info, skeleton):
         self._slots = coco.slots_of(skeleton["keypoints"])
-        names = video_info.get("frame_names")
+        names = _source_file_names(video_info)
         self._images = None if names is None else [_coco_image(n, i) for i, n in enumerate(names)]
         super().__init__(path)
 

@@ -7,6 +7,8 @@ official evaluator (poseval) reads no other. Pseudo-ground-truth, which has no a
 boxes, gets the square head box of derived_head_box.
 """
 
+import os
+
 import numpy as np
 
 JOINTS = [
@@ -25,6 +27,7 @@ SKELETON = [  # limbs between KEYPOINTS, numbered from 1 as COCO's categories nu
 ]
 HEAD_JOINTS = ("head_bottom", "nose", "head_top")
 SEQUENCE_TYPES = ("mpii", "bonn", "mpiinew")
+FRAME_NUMBER_LIMIT = 10**4  # poseval's frame ids keep four digits for the frame's number
 HEAD_BOX_RULE = (
     "square head box of side |head_top - head_bottom|, else 2 |nose - head_bottom|, "
     "else 0.6 |left_shoulder - right_shoulder|, else 1/8 of the longer side of the keypoints' box")
@@ -42,6 +45,23 @@ def first_frame_id(sequence_name):
     """poseval's numeric id of a sequence's frame 0 (T SSSSSS 0000: type, sequence number)."""
     number, sequence_type = sequence_name.split("_")[:2]
     return (SEQUENCE_TYPES.index(sequence_type) + 1) * 10**10 + int(number) * 10**4
+
+
+def frame_number(file_name):
+    """The frame's number that poseval reads from its file name (000001.jpg: 1), or None where
+    the name is not a number below FRAME_NUMBER_LIMIT."""
+    stem = os.path.basename(file_name).split(".")[0]
+    return int(stem) if stem.isdigit() and int(stem) < FRAME_NUMBER_LIMIT else None
+
+
+def frame_file_name(frame_file, sequence):
+    """PoseTrack's file_name for a frame read from the image `frame_file` of `sequence`:
+    "images/{split/}{sequence}/{the image's own name}", where split is what lies between the
+    last folder called images above the image and the image's own folder (so a frame of
+    PoseTrack's images/val/SEQ/ gets the name its annotation file gives it), else nothing."""
+    folders = os.path.abspath(frame_file).split(os.sep)[:-2]
+    split = folders[len(folders) - folders[::-1].index("images"):] if "images" in folders else []
+    return "/".join(["images", *split, sequence, os.path.basename(frame_file)])
 
 
 def derived_head_box(joints):

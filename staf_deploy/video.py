@@ -136,8 +136,8 @@ class ImageSource:
     ASSUMED_FPS) or, with stills, photos of their own (each tracked as a first frame:
     TrackOptions.stills).
 
-    info() also names every image ("frame_names"), for the writers that say which image a
-    pose is in."""
+    info() also lists every image's path ("frame_files"), for the writers that say which
+    image a pose is in."""
 
     def __init__(self, path, names, fps=None, stills=False):
         self.path = path
@@ -155,7 +155,7 @@ class ImageSource:
     def info(self):
         return {"path": self.path, "width": self.width, "height": self.height, "fps": self.fps,
                 "frame_count": self.frame_count,
-                "frame_names": [os.path.basename(name) for name in self.names]}
+                "frame_files": list(self.names)}
 
     def frames(self, start=0, max_frames=None):
         """Yield (index, time, bgr_image). A still that cannot be read is skipped with a

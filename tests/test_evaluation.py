@@ -338,10 +338,25 @@ def test_a_person_without_any_head_box_is_dropped_with_its_matched_prediction(tm
     assert report["tracking_counts"]["nose"]["num_false_positives"] == 1
 
 
+def test_prediction_frames_named_otherwise_are_paired_by_position_with_a_warning(tmp_path):
+    scene = two_people_three_frames()
+    predictions = predictions_for(scene)
+    expected = run(tmp_path / "named", scene, predictions)
+    for number, frame in enumerate(predictions["seq"], 1):  # numbered from 1, the truth from 0
+        frame["name"] = f"images/seq/{number:06d}.jpg"
+    report = run(tmp_path / "renamed", scene, predictions)
+    assert report.pop("warnings") == [
+        "sequence 'seq': the prediction's frames are named otherwise than the ground truth's "
+        "(4 of 4 differ), so they are paired by position, as poseval pairs them: prediction "
+        "'images/seq/000001.jpg' with ground truth 'images/seq/000000.jpg' and 3 more; each "
+        "ground-truth frame's number is the prediction's -1"]
+    assert report == {key: value for key, value in expected.items() if key != "warnings"}
+
+
 def test_prediction_frames_unknown_to_the_ground_truth_raise(tmp_path):
     scene = two_people_three_frames()
     predictions = predictions_for(scene)
-    predictions["seq"][0]["name"] = "images/elsewhere/000009.jpg"
+    predictions["seq"].append(dict(predictions["seq"][0], name="images/elsewhere/000009.jpg"))
     with pytest.raises(EvaluationError, match="1 frame\\(s\\) not in the ground truth of sequence 'seq'"):
         run(tmp_path, scene, predictions)
 
@@ -363,8 +378,9 @@ def test_unlabelled_frames_do_not_count(tmp_path):
 
 
 @pytest.mark.parametrize("damage, message", [
-    (lambda gt, pred: pred.update(other=pred.pop("seq")), "no prediction file for ground-truth sequence(s): seq"),
-    (lambda gt, pred: pred.update(extra=pred["seq"]), "no ground-truth file for predicted sequence(s): extra"),
+    (lambda gt, pred: pred.update(other=pred.pop("seq")), "no prediction file for ground-truth "
+     "sequence(s): seq (poseval scores no split with a prediction missing, and neither does "
+     "staf-eval)"),
     (lambda gt, pred: pred["seq"][0]["people"][1].update(track_id=1), "track id 1 appears twice in frame"),
 ])
 def test_inconsistent_inputs_raise(tmp_path, damage, message):
@@ -434,4 +450,17 @@ def test_cli_reports_errors_in_one_line_with_status_2(tmp_path):
     result = CliRunner().invoke(staf_eval, ["--gt", str(gt), "--pred", str(pred)])
     assert result.exit_code == 2
     assert result.stderr.strip().splitlines() == [
-        "Error: no prediction file for ground-truth sequence(s): seq"]
+        "Error: no prediction file for ground-truth sequence(s): seq (poseval scores no split "
+        "with a prediction missing, and neither does staf-eval)"]
+
+
+def test_files_named_as_no_ground_truth_sequence_are_left_out_with_a_note(tmp_path):
+    scene = two_people_three_frames()
+    predictions = predictions_for(scene)
+    expected = run(tmp_path / "alone", scene, predictions)
+    pred = write(tmp_path / "with_others", predictions | {"extra": predictions["seq"]})
+    (pred / "summary.json").write_text('{"totals": {}, "videos": []}')
+    report = evaluate(write(tmp_path / "gt", scene), pred, rules=Rules.CORRECTED)
+    assert report.pop("notes") == [f"{pred}: 2 file(s) named as no ground-truth sequence left "
+                                   "out, as poseval leaves them: extra.json, summary.json"]
+    assert expected.pop("notes") == [] and report == expected

@@ -49,24 +49,26 @@ def frame_pairs(gt_sequence, pred_sequence, head_boxes, rules):
 
 
 def _paired_predictions(gt_sequence, pred_sequence):
-    """The prediction frame (or None) for each ground-truth frame, by name, else by frame_id."""
+    """The prediction frame (or None) for each ground-truth frame, by name, else by frame_id,
+    else, where the two have as many frames, by position as poseval pairs them all."""
     by_name = {frame.name: frame for frame in pred_sequence.frames}
     by_id = {frame.frame_id: frame for frame in pred_sequence.frames if frame.frame_id is not None}
-    paired, used = [], set()
+    paired = []
     for gt_frame in gt_sequence.frames:
         pred_frame = by_name.get(gt_frame.name)
         if pred_frame is None and gt_frame.frame_id is not None:
             pred_frame = by_id.get(gt_frame.frame_id)
         paired.append(pred_frame)
-        if pred_frame is not None:
-            used.add(id(pred_frame))
-    unknown = [frame.name for frame in pred_sequence.frames if id(frame) not in used]
+    gt_count, pred_count = len(gt_sequence.frames), len(pred_sequence.frames)
+    used = {id(frame) for frame in paired if frame is not None}
+    unknown = [frame for frame in pred_sequence.frames if id(frame) not in used]
+    if unknown and pred_count == gt_count:
+        return list(pred_sequence.frames), [_paired_by_position_warning(gt_sequence, pred_sequence)]
     if unknown:
         raise EvaluationError(
             f"{pred_sequence.source}: {len(unknown)} frame(s) not in the ground truth of "
-            f"sequence {gt_sequence.name!r}, e.g. {unknown[0]!r}")
+            f"sequence {gt_sequence.name!r}, e.g. {unknown[0].name!r}")
     warnings = []
-    gt_count, pred_count = len(gt_sequence.frames), len(pred_sequence.frames)
     if pred_count != gt_count:
         warnings.append(
             f"sequence {gt_sequence.name!r}: {pred_count} prediction frames for {gt_count} "
@@ -81,6 +83,26 @@ def _paired_predictions(gt_sequence, pred_sequence):
                     f"{pred_sequence.frames[position].name!r})")
                 break
     return paired, warnings
+
+
+def _paired_by_position_warning(gt_sequence, pred_sequence):
+    """What is said where some prediction frames have neither the name nor the frame_id of a
+    ground-truth frame, and so every frame is paired by position, as poseval pairs them: how
+    many frames are named otherwise, the first, and the shift of their numbers where it is one
+    (a sequence numbered from 0 against one numbered from 1)."""
+    differing = [(gt_frame.name, pred_frame.name) for gt_frame, pred_frame
+                 in zip(gt_sequence.frames, pred_sequence.frames)
+                 if gt_frame.name != pred_frame.name
+                 and (gt_frame.frame_id is None or gt_frame.frame_id != pred_frame.frame_id)]
+    (gt_name, pred_name), more = differing[0], len(differing) - 1
+    numbers = [(posetrack.frame_number(gt), posetrack.frame_number(pred)) for gt, pred in differing]
+    shifts = {gt - pred for gt, pred in numbers if None not in (gt, pred)}
+    shift = f"; each ground-truth frame's number is the prediction's {shifts.pop():+d}" \
+        if len(shifts) == 1 and None not in {number for pair in numbers for number in pair} else ""
+    return (f"sequence {gt_sequence.name!r}: the prediction's frames are named otherwise than "
+            f"the ground truth's ({len(differing)} of {len(gt_sequence.frames)} differ), so they are "
+            f"paired by position, as poseval pairs them: prediction {pred_name!r} with ground "
+            f"truth {gt_name!r}{f' and {more} more' if more else ''}{shift}")
 
 
 def _frame_order(frames):

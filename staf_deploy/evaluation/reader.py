@@ -61,6 +61,11 @@ def read_sequences(path, predictions=False, rules=Rules.POSEVAL):
     poseval does, a missing one is read as -9999 with a warning). Folders are read in poseval's
     order (the directory's own), or sorted by name where `rules.folders_sorted`.
     """
+    return read_sequence_files(sequence_files(path, rules), predictions, rules)
+
+
+def sequence_files(path, rules=Rules.POSEVAL):
+    """The JSON files of a folder, in the order read_sequences reads them, or [path] for a file."""
     path = Path(path)
     if path.is_dir():
         files = [Path(name) for name in glob.glob(os.path.join(glob.escape(str(path)), "*.json"))]
@@ -68,10 +73,14 @@ def read_sequences(path, predictions=False, rules=Rules.POSEVAL):
             files.sort()
         if not files:
             raise EvaluationError(f"no .json files in folder {path}")
-    elif path.is_file():
-        files = [path]
-    else:
-        raise EvaluationError(f"no such file or folder: {path}")
+        return files
+    if path.is_file():
+        return [path]
+    raise EvaluationError(f"no such file or folder: {path}")
+
+
+def read_sequence_files(files, predictions=False, rules=Rules.POSEVAL):
+    """{file stem: Sequence} of these PoseTrack files, as read_sequences reads them."""
     return {file.stem: _read_sequence_file(file, predictions, rules) for file in files}
 
 
@@ -270,9 +279,8 @@ def _slot_joints(categories, reader):
 
 
 def _poseval_reads_name(file_name):
-    frame = os.path.basename(file_name).split(".")[0]
     return (posetrack.is_sequence_name(os.path.basename(os.path.dirname(file_name)))
-            and frame.isdigit() and int(frame) < 10000)
+            and posetrack.frame_number(file_name) is not None)
 
 
 def box_head_size(x1, y1, x2, y2):

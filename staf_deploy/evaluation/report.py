@@ -8,7 +8,7 @@ import numpy as np
 from ..posetrack import HEAD_BOX_RULE, HEAD_JOINTS, JOINTS
 from .matching import frame_pairs
 from .metrics import import_motmetrics, joint_average_precisions, positives, tracking_metrics
-from .reader import EvaluationError, read_sequences
+from .reader import EvaluationError, read_sequence_files, read_sequences, sequence_files
 from .rules import Rules
 
 JOINT_GROUPS = {
@@ -23,24 +23,42 @@ JOINT_GROUPS = {
 TRACKING_METRICS = ("mota", "motp", "precision", "recall")
 
 
-def evaluate(gt_path, pred_path, tracking=True, rules=Rules.POSEVAL):
-    """Read ground truth and predictions (files or folders) and evaluate them; see evaluate_sequences."""
+def evaluate(gt_path, pred_path, tracking=True, rules=Rules.POSEVAL, progress=None):
+    """Read ground truth and predictions (files or folders) and evaluate them; see
+    evaluate_sequences. Of a folder of predictions beside a folder of ground truth only the
+    files named as a ground-truth sequence are read, as poseval reads them (staf-batch's
+    summary.json among the others); a note names the others."""
     if tracking:
         import_motmetrics()  # a missing extra fails now, not after reading every file
     ground_truth = read_sequences(gt_path, rules=rules)
-    predictions = read_sequences(pred_path, predictions=True, rules=rules)
+    notes = []
+    if Path(gt_path).is_dir() and Path(pred_path).is_dir():
+        files = sequence_files(pred_path, rules)
+        left_out = sorted(file.name for file in files if file.stem not in ground_truth)
+        if left_out:
+            notes.append(f"{pred_path}: {len(left_out)} file(s) named as no ground-truth "
+                         f"sequence left out, as poseval leaves them: {', '.join(left_out)}")
+        predictions = read_sequence_files([file for file in files if file.stem in ground_truth],
+                                          predictions=True, rules=rules)
+    else:
+        predictions = read_sequences(pred_path, predictions=True, rules=rules)
     if Path(gt_path).is_file() and Path(pred_path).is_file():
         # Two files are one sequence, whatever their names.
         (pred_sequence,) = predictions.values()
         predictions = {name: pred_sequence for name in ground_truth}
-    return evaluate_sequences(ground_truth, predictions, tracking, rules)
+    report = evaluate_sequences(ground_truth, predictions, tracking, rules, progress)
+    report["notes"] = notes
+    return report
 
 
-def evaluate_sequences(ground_truth, predictions, tracking=True, rules=Rules.POSEVAL):
-    """The report: AP and, with `tracking`, MOTA/MOTP/precision/recall, per joint and grouped.
+def evaluate_sequences(ground_truth, predictions, tracking=True, rules=Rules.POSEVAL,
+                       progress=None):
+    """The report: AP and, with `tracking`, MOTA/MOTP/precision/recall, per joint and grouped;
+    with more than one sequence also each one's AP and MOTA ("per_sequence").
 
     Both arguments map sequence name -> Sequence (as read_sequences returns them), in the order
-    poseval would take them.
+    poseval would take them. `progress`, where given, wraps the sequences as they are scored
+    (e.g. a progress bar: progress(names, total=count)).
     """
     _check_same_sequences(ground_truth, predictions)
     warnings = []
@@ -49,7 +67,7 @@ def evaluate_sequences(ground_truth, predictions, tracking=True, rules=Rules.POS
             warnings += [warning for warning in sequence.warnings if warning not in warnings]
     head_boxes = {"derived": 0, "dropped": 0, "predictions_dropped": 0}
     frames_by_sequence = {}
-    for name in ground_truth:
+    for name in ground_truth if progress is None else progress(ground_truth, total=len(ground_truth)):
         frames, sequence_warnings = frame_pairs(
             ground_truth[name], predictions[name], head_boxes, rules)
         frames_by_sequence[name] = frames
@@ -82,7 +100,23 @@ def evaluate_sequences(ground_truth, predictions, tracking=True, rules=Rules.POS
             joint: {name: int(values[index]) for name, values in counts.items()}
             for index, joint in enumerate(JOINTS)
         }
+    if len(frames_by_sequence) > 1:
+        report["per_sequence"] = {
+            name: _sequence_figures({name: frames}, tracking, rules)
+            for name, frames in frames_by_sequence.items()}
     return report
+
+
+def _sequence_figures(frames_by_sequence, tracking, rules):
+    """One sequence's frame count, AP and MOTA, as poseval scores it alone."""
+    skip_nan = rules.absent_joints_left_out
+    (frames,) = frames_by_sequence.values()
+    figures = {"labelled_frames": len(frames),
+               "ap": _grouped(joint_average_precisions(frames_by_sequence, rules), skip_nan)}
+    if tracking:
+        metrics, _, _ = tracking_metrics(frames_by_sequence, rules)
+        figures["mota"] = _grouped(metrics["mota"], skip_nan)
+    return figures
 
 
 def _check_same_sequences(ground_truth, predictions):
@@ -90,7 +124,8 @@ def _check_same_sequences(ground_truth, predictions):
     without_ground_truth = sorted(set(predictions) - set(ground_truth))
     if without_prediction:
         raise EvaluationError(
-            f"no prediction file for ground-truth sequence(s): {', '.join(without_prediction)}")
+            f"no prediction file for ground-truth sequence(s): {', '.join(without_prediction)} "
+            "(poseval scores no split with a prediction missing, and neither does staf-eval)")
     if without_ground_truth:
         raise EvaluationError(
             f"no ground-truth file for predicted sequence(s): {', '.join(without_ground_truth)}")
@@ -133,7 +168,25 @@ def format_report(report):
         lines += ["", "Multiple Object Tracking (MOT) metrics:", header]
         lines += [_row(label, report[name])
                   for label, name in zip(("MOTA", "MOTP", "Prec", "Rec"), TRACKING_METRICS)]
+    if "per_sequence" in report:
+        lines += ["", "Per sequence (Total over the joints, each sequence scored alone):"]
+        lines += _sequence_rows(report)
     return "\n".join(lines)
+
+
+def _sequence_rows(report):
+    """A row per sequence, then the split's: frames scored, AP and, where tracked, MOTA."""
+    metrics = ["ap", "mota"] if "mota" in report else ["ap"]
+    rows = [(name, figures["labelled_frames"], [figures[metric]["groups"]["Total"]
+                                                for metric in metrics])
+            for name, figures in report["per_sequence"].items()]
+    rows.append(("Total", report["labelled_frames"],
+                 [report[metric]["groups"]["Total"] for metric in metrics]))
+    width = max(map(len, ["sequence", *(name for name, _, _ in rows)]))
+    header = f"{'sequence':<{width}} & frames" + "".join(f" & {m.upper():>5}" for m in metrics)
+    return [header + "\\\\"] + [
+        f"{name:<{width}} & {frames:>6}" + "".join(f" & {value:>5.1f}" for value in values)
+        + "\\\\" for name, frames, values in rows]
 
 
 def _row(label, metric):

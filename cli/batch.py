@@ -57,7 +57,13 @@ def main(inputs, output_dir, output_format, model, provider, precision, height, 
     whole or not at all, so a re-run skips the videos already done (and, without
     --retry-failed, those that failed). A video that fails is reported with its reason and does
     not stop the others. OUTPUT_DIR/summary.json lists every input's status, frames, fps and
-    error. Exit status: 0 when no video failed, 1 otherwise.
+    error; its fps leaves out loading the model and compiling (load_seconds,
+    compile_seconds). Exit status: 0 when no video failed, 1 otherwise.
+
+    A PoseTrack split (images/val/ with a folder of frames per sequence) with --format
+    posetrack18 gives OUTPUT_DIR/SEQUENCE.json per sequence, as PoseTrack names its annotation
+    files: staf-eval --gt annotations/val/ --pred OUTPUT_DIR/ scores them (summary.json is left
+    out). A sequence folder without images fails with one line.
     """
     from staf_deploy.atomic import OutputError
     from staf_deploy.batch import (
@@ -81,7 +87,7 @@ def main(inputs, output_dir, output_format, model, provider, precision, height, 
         if os.path.exists(outputs[video]):
             records[video] = {"input": video, "output": outputs[video], "status": "skipped",
                               "frames": before.get("frames"), "seconds": None, "fps": None,
-                              "error": None}
+                              "load_seconds": None, "compile_seconds": None, "error": None}
         elif before.get("status") == "failed" and not retry_failed:
             records[video] = {**before, "output": outputs[video]}
     failed_before = sum(record["status"] == "failed" for record in records.values())
@@ -147,7 +153,8 @@ def _run_on_ray(videos, outputs, output_format, options, fps, workers, cpus_per_
                 record = ray.get(finished)
             except Exception as error:  # noqa: BLE001 -- a worker that died, not a Python error
                 record = {"input": video, "output": outputs[video], "status": "failed",
-                          "frames": 0, "seconds": None, "fps": None,
+                          "frames": 0, "seconds": None, "fps": None, "load_seconds": None,
+                          "compile_seconds": None,
                           "error": f"{type(error).__name__}: {str(error).splitlines()[0]}"}
             records[video] = record
             frames += record["frames"] or 0

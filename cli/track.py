@@ -250,7 +250,7 @@ def run(video_path, output, options, *, output_format="json", render=None, start
 
     from tqdm import tqdm
 
-    from staf_deploy.kernels import compile_seconds
+    from staf_deploy.kernels import FPS_LEAVES_OUT, compile_seconds
     from staf_deploy.pipeline import Tracker
     from staf_deploy.prefetch import prefetched
     from staf_deploy.video import VideoError, open_source
@@ -314,9 +314,10 @@ def run(video_path, output, options, *, output_format="json", render=None, start
                    f"{frames_done} frames")
     engine = tracker.network.engine
     why = f" ({engine.reason})" if engine.reason else ""
-    compile_note = (f"; Numba compiled the decoder's kernels first, in {compiled:.1f} s (not in "
-                    "the fps; cached for the next runs)") if compiled else ""
-    return (f"{found}, {frames_done / elapsed:.1f} fps on {engine}{why}{compile_note}{strided}; "
+    compile_note = (f"; Numba compiled the decoder's kernels first, in {compiled:.1f} s (cached "
+                    "for the next runs)") if compiled else ""
+    return (f"{found}, {frames_done / elapsed:.1f} fps ({FPS_LEAVES_OUT}) on {engine}{why}"
+            f"{compile_note}{strided}; "
             f"wrote {output}"
             + (f" and {render}" if render is not None else ""))
 
@@ -327,6 +328,7 @@ def run_live(source_name, output, options, *, output_format="json", render=None,
     from tqdm import tqdm
 
     from staf_deploy.atomic import OutputClosed
+    from staf_deploy.kernels import FPS_LEAVES_OUT, compile_seconds
     from staf_deploy.live import open_live
     from staf_deploy.pipeline import Tracker
 
@@ -338,6 +340,7 @@ def run_live(source_name, output, options, *, output_format="json", render=None,
     with contextlib.ExitStack() as outputs:
         writer, overlay = _open_outputs(outputs, output_format, output, render, source,
                                         tracker.card)
+        compiling = outputs.enter_context(compile_seconds())
         bar = tqdm(total=max_frames, unit="frame", disable=quiet or not sys.stderr.isatty(),
                    desc=source_name, dynamic_ncols=True)
         frames = source.frames(max_frames=max_frames, duration=duration)
@@ -359,9 +362,11 @@ def run_live(source_name, output, options, *, output_format="json", render=None,
         finally:
             frames.close()  # stops the reader thread
         bar.close()
-    elapsed = time.perf_counter() - started
+    compiled = compiling()
+    elapsed = time.perf_counter() - started - compiled
     summary = (f"{source_name}: {frames_done} frames tracked in {elapsed:.1f} s "
-               f"({frames_done / elapsed:.1f} fps), {len(tracks)} tracks; {source.report()}"
+               f"({frames_done / elapsed:.1f} fps; {FPS_LEAVES_OUT}, {compiled:.1f} s of "
+               f"compiling), {len(tracks)} tracks; {source.report()}"
                f"{'; ' + ended if ended else ''}; wrote {output}"
                + (f" and {render}" if render is not None else ""))
     if source.lost and ended is None:

@@ -67,13 +67,20 @@ def collect_inputs(arguments):
 
 def _videos_in(folder):
     """The video files below `folder` and the folders of frames (any folder holding images,
-    `folder` itself included), in name order."""
-    found = []
-    for parent, _, names in os.walk(folder):
-        if any(name.lower().endswith(IMAGE_SUFFIXES) for name in names):
-            found.append(parent)
-        found += [os.path.join(parent, name) for name in names
+    `folder` itself included), in name order. An empty folder (hidden files aside) beside a
+    folder of frames is a sequence of a split whose frames are missing: it is listed too, and
+    fails in one line when tracked."""
+    found, frame_folders, bare_folders = [], [], []
+    for parent, subfolders, names in os.walk(folder):
+        videos = [os.path.join(parent, name) for name in names
                   if name.lower().endswith(VIDEO_EXTENSIONS)]
+        if any(name.lower().endswith(IMAGE_SUFFIXES) for name in names):
+            frame_folders.append(parent)
+        elif not subfolders and all(name.startswith(".") for name in names):
+            bare_folders.append(parent)
+        found += videos
+    splits = {os.path.dirname(frames) for frames in frame_folders}
+    found += frame_folders + [bare for bare in bare_folders if os.path.dirname(bare) in splits]
     return sorted(found)
 
 
@@ -111,18 +118,27 @@ def _stem(name):
 def track_one(video, output, output_format, options, fps=None):
     """Track one video (or frame sequence, or image) into `output` in `output_format` with a
     staf_deploy.pipeline.TrackOptions, a frame sequence timed at `fps` (staf-track's --fps);
-    a result record for the summary, never an exception."""
+    a result record for the summary, never an exception.
+
+    "seconds" is the whole task; "fps" the frames over the frame loop's seconds, with
+    "load_seconds" (opening the input, loading the model) and "compile_seconds" (Numba
+    compiling the decoder's kernels, on a worker's first video without a cache) left out."""
     started = time.perf_counter()
     record = {"input": video, "output": output, "status": "failed", "frames": 0,
-              "seconds": 0.0, "fps": None, "error": None}
+              "seconds": 0.0, "fps": None, "load_seconds": None, "compile_seconds": None,
+              "error": None}
+    times = {}
     try:
-        record["frames"] = _track_to(video, output, output_format, options, fps)
+        record["frames"] = _track_to(video, output, output_format, options, fps, times)
         record["status"] = "done"
     except Exception as error:  # noqa: BLE001 -- one video's failure must not stop the others
         record["error"] = _one_line(error)
     record["seconds"] = round(time.perf_counter() - started, 2)
-    if record["frames"]:
-        record["fps"] = round(record["frames"] / record["seconds"], 2)
+    for name in ("load_seconds", "compile_seconds"):
+        if name in times:
+            record[name] = round(times[name], 2)
+    if record["frames"] and times.get("loop_seconds"):
+        record["fps"] = round(record["frames"] / times["loop_seconds"], 2)
     return record
 
 
@@ -137,14 +153,19 @@ def _one_line(error):
     return f"{type(error).__name__}: {text}" if text else type(error).__name__
 
 
-def _track_to(video, output, output_format, options, fps):
+def _track_to(video, output, output_format, options, fps, times):
+    """The frames tracked; `times` gets load_seconds, compile_seconds and loop_seconds (the
+    frame loop's, compiling left out) as they are known."""
     from .atomic import AtomicOutput
     from .formats import FORMATS, make_writer
+    from .kernels import compile_seconds
     from .pipeline import Tracker
     from .video import VideoError, open_source
 
+    started = time.perf_counter()
     source = open_source(video, fps=fps)
     tracker = Tracker(replace(options, stills=source.stills))
+    times["load_seconds"] = time.perf_counter() - started
     card = tracker.card
     parent, name = os.path.split(os.path.abspath(output))
     _remove_stale_partials(parent, name)
@@ -152,14 +173,18 @@ def _track_to(video, output, output_format, options, fps):
     # writes to a temporary file here.
     whole = AtomicOutput(output) if FORMATS[output_format].streamed else None
     frames = 0
+    loop_started = time.perf_counter()
     try:
-        with make_writer(output_format, output if whole is None else whole.temp_path,
-                         source.info(), card.model_info, card.raw["skeleton"]) as writer:
+        with compile_seconds() as compiling, \
+                make_writer(output_format, output if whole is None else whole.temp_path,
+                            source.info(), card.model_info, card.raw["skeleton"]) as writer:
             for result in tracker.track(source.frames(), source.fps):
                 writer.write(result)
                 frames += 1
             if frames == 0:
                 raise VideoError(f"{video}: no frame could be read")
+            times["compile_seconds"] = compiling()
+            times["loop_seconds"] = time.perf_counter() - loop_started - compiling()
     except BaseException:
         if whole is not None:
             whole.discard()
@@ -192,11 +217,17 @@ def read_summary(path):
 
 
 def write_summary(path, records):
-    """The summary JSON, atomically (else OutputError): totals, then one record per input."""
+    """The summary JSON, atomically (else OutputError): totals, what the fps figures leave out,
+    then one record per input."""
     from .atomic import write_atomically
+    from .kernels import FPS_LEAVES_OUT
 
     totals = {status: sum(r["status"] == status for r in records)
               for status in ("done", "skipped", "failed")}
     totals["frames"] = sum(r["frames"] or 0 for r in records)
-    write_atomically(path, json.dumps({"totals": totals, "videos": records}, indent=1) + "\n")
+    write_atomically(path, json.dumps({
+        "totals": totals,
+        "fps": f"frames over the seconds of each video's frame loop, {FPS_LEAVES_OUT} "
+               "(load_seconds: opening the input and loading the model; compile_seconds)",
+        "videos": records}, indent=1) + "\n")
     return totals

@@ -13,6 +13,10 @@ from numba import njit
 from numba.core.event import TimingListener, install_listener
 
 
+# What every fps figure STAF prints leaves out: the one-off costs, timed apart.
+FPS_LEAVES_OUT = "model loading and Numba compiling left out"
+
+
 @contextmanager
 def compile_seconds():
     """Yields a function: the seconds Numba has spent compiling kernels inside the block (0

@@ -49,11 +49,15 @@ def test_folders_of_frames_are_videos(tmp_path):
                  "in/deep/seq_b/frame1.png", "frames/0.jpg", "frames/1.jpg"):
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).write_bytes(b"x")
+    (tmp_path / "in" / "seq_c").mkdir()  # a sequence whose frames are missing
+    (tmp_path / "in" / "deep" / "notes").mkdir()
+    (tmp_path / "in" / "deep" / "notes" / "read.me").write_bytes(b"x")
     frames_glob, pattern = str(tmp_path / "frames" / "*.jpg"), str(tmp_path / "frames" / "%d.jpg")
     found = collect_inputs([tmp_path / "in", tmp_path / "frames", frames_glob, pattern,
-                            str(tmp_path / "in" / "seq_*")])
+                            str(tmp_path / "in" / "seq_a*")])
     assert found == [str(tmp_path / "in" / "clip.mp4"), str(tmp_path / "in" / "deep" / "seq_b"),
-                     str(tmp_path / "in" / "seq_a"), str(tmp_path / "frames"), frames_glob,
+                     str(tmp_path / "in" / "seq_a"),
+                     str(tmp_path / "in" / "seq_c"), str(tmp_path / "frames"), frames_glob,
                      pattern]
     names = output_names([str(tmp_path / "in" / "seq_a"), pattern], "posetrack18")
     assert names == {str(tmp_path / "in" / "seq_a"): "seq_a.json",
@@ -72,6 +76,24 @@ def test_a_folder_of_frames_is_tracked_as_one_video(tmp_path):
     tracks = json.loads(out.read_text())
     assert tracks["video"]["fps"] == 5.0 and [f["time"] for f in tracks["frames"]] == \
         [0.0, 0.2, 0.4, 0.6]
+    assert [f["file_name"] for f in tracks["frames"]] == [f"{n:06d}.jpg" for n in range(4)]
+    # The fps leaves out the model's loading and the compiling, timed apart.
+    assert record["load_seconds"] > 0 and record["compile_seconds"] >= 0
+    assert record["fps"] > record["frames"] / (record["seconds"] - record["load_seconds"]
+                                               - record["compile_seconds"]) * 0.99
+
+
+def test_a_sequence_folder_without_images_fails_in_one_line(tmp_path):
+    from staf_deploy.batch import track_one
+    from staf_deploy.pipeline import TrackOptions
+
+    folder = tmp_path / "000002_mpii_test"
+    folder.mkdir()
+    record = track_one(str(folder), str(tmp_path / "out.json"), "posetrack18",
+                       TrackOptions(provider="cpu", height=128))
+    assert record["status"] == "failed" and record["error"] == (
+        f"{folder}: a folder without images (.jpg, .jpeg, .png, .bmp, .tif, .tiff, .webp)")
+    assert not (tmp_path / "out.json").exists()
 
 
 def _empty_folder(tmp_path):

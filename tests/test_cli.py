@@ -161,8 +161,9 @@ def test_the_first_run_times_compiling_the_kernels_apart_from_the_fps(tmp_path):
         assert tracked.returncode == 0, tracked.stderr
         summaries.append(tracked.stderr.strip().splitlines()[-1])
     first, second = summaries
-    assert re.search(r"; Numba compiled the decoder's kernels first, in \d+\.\d s \(not in the "
-                     r"fps; cached for the next runs\)", first), first
-    assert "Numba" not in second
-    fps = [float(re.search(r"([\d.]+) fps on cpu fp32", summary)[1]) for summary in summaries]
+    assert re.search(r"; Numba compiled the decoder's kernels first, in \d+\.\d s \(cached for "
+                     r"the next runs\)", first), first
+    assert "Numba compiled" not in second
+    fps = [float(re.search(r"([\d.]+) fps \(model loading and Numba compiling left out\) on "
+                           r"cpu fp32", summary)[1]) for summary in summaries]
     assert fps[0] > fps[1] / 2.5, summaries  # with the compiling in, a fifth or less

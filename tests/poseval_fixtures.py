@@ -27,6 +27,7 @@ CASES = ("noise", "misses", "false_positives", "id_switches", "ties", "empty_fra
          "unlabelled", "skipped_frames", "absent_joints", "ignore_regions", "everything")
 FRAMES = 8
 SEQUENCES = 3
+TOLERANCE = 0.05  # how far staf-eval's figures may be from poseval's
 
 # A standing person, joint offsets in pixels from the hips' centre (y down), about 150 px tall.
 _BODY = {
@@ -235,3 +236,15 @@ def staf_figures(report):
                              + [report[name]["groups"]["Total"]]) for name in metrics}
     groups = {name: np.array(list(report[name]["groups"].values())) for name in metrics}
     return {"joints": joints, "groups": groups}
+
+
+def assert_same_figures(ours, reference, label):
+    """staf_figures(report) against run_poseval's figures: NaN where poseval's are, and within
+    TOLERANCE elsewhere."""
+    for part in ("joints", "groups"):
+        for metric, expected in reference[part].items():
+            got = ours[part][metric]
+            assert np.array_equal(np.isnan(got), np.isnan(expected)), (label, part, metric, got, expected)
+            known = ~np.isnan(expected)
+            assert np.abs(got[known] - expected[known]).max(initial=0) <= TOLERANCE, (
+                label, part, metric, got, expected)

@@ -12,6 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 import poseval_fixtures as fixtures
+from poseval_fixtures import assert_same_figures
 from conftest import SAMPLE
 from staf_cli.evaluate import main as staf_eval
 from staf_cli.track import main as staf_track
@@ -25,17 +26,6 @@ pytestmark = pytest.mark.skipif(
     not fixtures.poseval_available(),
     reason=f"the reference poseval is not at {fixtures.POSEVAL_ROOT}")
 
-TOLERANCE = 0.05
-
-
-def assert_same_figures(ours, reference, label):
-    for part in ("joints", "groups"):
-        for metric, expected in reference[part].items():
-            got = ours[part][metric]
-            assert np.array_equal(np.isnan(got), np.isnan(expected)), (label, part, metric, got, expected)
-            known = ~np.isnan(expected)
-            assert np.abs(got[known] - expected[known]).max(initial=0) <= TOLERANCE, (
-                label, part, metric, got, expected)
 
 
 @pytest.mark.parametrize("seed", [0, 1])

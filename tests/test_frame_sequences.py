@@ -10,7 +10,7 @@ import pytest
 
 from conftest import SAMPLE, SHARED_DATA, run, write_frames
 from staf_deploy.video import (
-    ImageSource, VideoError, open_source, sequence_images, source_name)
+    ImageSource, VideoError, natural_order, open_source, sequence_images, source_name)
 
 POSETRACK = SHARED_DATA / "labelled" / "posetrack18"
 FRAMES = 30
@@ -111,7 +111,10 @@ def test_a_folder_of_frames_is_tracked_as_the_video(sample_frames, tmp_path):
     folder, video = sample_frames
     tracks, lines = tracked(folder, tmp_path / "tracks.json", "--fps", 10)
     assert tracks["video"] | {"path": None} == video["video"] | {"path": None, "frame_count": FRAMES}
-    # The same frames at the same times: the video's tracks, ids carried over as in it.
+    # The same frames at the same times: the video's tracks, ids carried over as in it; each
+    # frame named as its file is.
+    assert [frame.pop("file_name") for frame in tracks["frames"]] == \
+        [f"frame{number}.png" for number in range(FRAMES)]
     assert tracks["frames"] == video["frames"]
     ids = [person["id"] for frame in tracks["frames"] for person in frame["people"]]
     assert len(set(ids)) <= 4 and max(map(ids.count, ids)) >= FRAMES - 5
@@ -124,7 +127,8 @@ def test_a_pattern_or_a_glob_is_tracked_as_the_video(sample_frames, tmp_path, pa
     tracks, _ = tracked(f"{folder}/{pattern}", tmp_path / "tracks.json", "--max-frames", 8,
                         "--fps", 10)
     assert tracks["video"]["frame_count"] == FRAMES
-    assert tracks["frames"] == video["frames"][:8]
+    assert [frame | {"file_name": None} for frame in tracks["frames"]] == \
+        [frame | {"file_name": None} for frame in video["frames"][:8]]
 
 
 def test_stills_are_photos_of_their_own(sample_frames, tmp_path):
@@ -143,6 +147,31 @@ def test_a_corrupt_frame_in_a_sequence_is_one_line_and_no_output(sample_frames, 
     assert lines == [f"Error: {folder / 'frame2.png'}: frame 2 of {folder} cannot be read as "
                      "an image"]
     assert not out.exists()
+
+
+@pytest.mark.parametrize("output_format, names_of_frames", [
+    ("json", lambda document: [frame["file_name"] for frame in document["frames"]]),
+    ("jsonl", lambda lines: [frame["file_name"] for frame in lines[1:]]),
+    ("posetrack18", lambda document: [image["file_name"] for image in document["images"]]),
+    ("coco", lambda results: sorted({result["file_name"] for result in results},
+                                    key=natural_order)),
+])
+def test_every_format_names_the_frames_as_their_files_also_from_start(
+        sample_frames, tmp_path, output_format, names_of_frames):
+    folder, _ = sample_frames
+    out = tmp_path / f"tracks.{output_format}"
+    result, _ = run(folder, "-o", out, "--provider", "cpu", "--start", 7, "--max-frames", 3,
+                    "--format", output_format)
+    assert result.exit_code == 0, result.output
+    text = out.read_text()
+    document = [json.loads(line) for line in text.splitlines()] if output_format == "jsonl" \
+        else json.loads(text)
+    names = [f"frame{number}.png" for number in (7, 8, 9)]
+    if output_format == "posetrack18":
+        names = [f"images/000000_mpii_{folder.name}/{name}" for name in names]
+        # not numbers: poseval's ids count the frames of the folder
+        assert [image["frame_id"] % 10**4 for image in document["images"]] == [7, 8, 9]
+    assert names_of_frames(document) == names
 
 
 @pytest.mark.parametrize("arguments, message", [
@@ -167,7 +196,7 @@ def test_the_readme_posetrack_pair(tmp_path):
     pred = tmp_path / f"{sequence}.json"
     tracked(POSETRACK / "images" / "val" / sequence, pred, "--format", "posetrack18")
     assert json.loads(pred.read_text())["images"][0]["file_name"] == \
-        f"images/{sequence}/000000.jpg"
+        f"images/val/{sequence}/000000.jpg"  # as the annotation file names it
     scored = CliRunner().invoke(staf_eval, ["--gt", str(POSETRACK / "annotations" / "val" /
                                                         f"{sequence}.json"), "--pred", str(pred)])
     assert scored.exit_code == 0, scored.output

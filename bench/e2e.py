@@ -6,7 +6,10 @@ written result to the next; the tracker's own timings (FrameResult.timings) spli
 network step, the pose decoder and the tracker (appearance included); video decode is the time
 spent waiting for the next frame from the video; other is the rest (shot detection, mapping
 to source pixels, writing). The first `warmup` frames are tracked but not timed. Figures are
-mean milliseconds per frame, so the parts add up to the total, and fps = 1000 / total.
+mean milliseconds per frame, so the parts add up to the total, and fps = 1000 / total. Loading
+the model and Numba compiling the decoder's kernels are left out, as in every STAF fps, and
+timed apart (load_seconds, compile_seconds): compiling that falls in a timed frame (none
+after a first run, or after the warm-up) is taken out of its decoder time.
 
     python -m bench e2e [--models M.onnx ...] [--video V] [--max-frames 150] [--height 368]
 """
@@ -56,30 +59,34 @@ def measure(model, video_path, frames, warmup, height, decoder=None):
     """Mean ms per frame of each part, and fps, for one model over `frames` timed frames;
     `decoder`: DecoderOptions other than the defaults."""
     from staf_deploy.formats import make_writer
+    from staf_deploy.kernels import compile_seconds
     from staf_deploy.pipeline import Tracker, TrackOptions
     from staf_deploy.step import network_input_size
     from staf_deploy.video import open_video
 
     source = open_video(video_path)
     options = TrackOptions(model=model, provider="cpu", height=height)
+    loading = time.perf_counter()
     tracker = Tracker(options if decoder is None else replace(options, decoder=decoder))
+    load_seconds = time.perf_counter() - loading
     card = tracker.card
     video = TimedFrames(source.frames(max_frames=warmup + frames))
     times = {part: [] for part in PARTS}
     people = []
-    with tempfile.TemporaryDirectory() as folder, \
+    with tempfile.TemporaryDirectory() as folder, compile_seconds() as compiling, \
             make_writer("json", Path(folder) / "tracks.json", source.info(), card.model_info,
                         card.raw["skeleton"]) as writer:
-        last = time.perf_counter()
+        last, compiled = time.perf_counter(), 0.0
         for position, result in enumerate(tracker.track(video)):
             writer.write(result)
             now = time.perf_counter()
+            compiled, compiled_now = compiling(), compiling() - compiled
             if position >= warmup:
                 stages = result.timings
                 parts = {"video": video.seconds, "network": stages["network"],
-                         "decoder": stages["decode"],
+                         "decoder": stages["decode"] - compiled_now,
                          "tracker": stages["track"] + stages.get("appearance", 0.0)}
-                parts["other"] = now - last - sum(parts.values())
+                parts["other"] = now - last - compiled_now - sum(parts.values())
                 for part, seconds in parts.items():
                     times[part].append(seconds)
                 people.append(len(result.people))
@@ -90,7 +97,8 @@ def measure(model, video_path, frames, warmup, height, decoder=None):
     row = {"model": Path(model).name, "model_type": card.model_type,
            "video": Path(video_path).name, "frames": frames, "warmup": warmup,
            "network_input": list(padded), "people_mean": float(np.mean(people)),
-           "shot_changes": tracker.shot_changes}
+           "shot_changes": tracker.shot_changes, "load_seconds": round(load_seconds, 2),
+           "compile_seconds": round(compiled, 2)}
     row.update({f"{part}_ms": 1000 * float(np.mean(times[part])) for part in PARTS})
     row["total_ms"] = sum(row[f"{part}_ms"] for part in PARTS)
     row["fps"] = 1000 / row["total_ms"]
@@ -99,8 +107,11 @@ def measure(model, video_path, frames, warmup, height, decoder=None):
 
 
 def run(args):
+    from staf_deploy.kernels import FPS_LEAVES_OUT
+
     print(f"end to end on {args.video.name}, height {args.height}, single scale, "
-          f"{args.max_frames} timed frames after {args.warmup}; mean ms per frame")
+          f"{args.max_frames} timed frames after {args.warmup}; mean ms per frame "
+          f"({FPS_LEAVES_OUT})")
     print(f"{'model':<26}" + "".join(f"{part:>9}" for part in PARTS)
           + f"{'total':>8}{'fps':>7}{'people':>8}")
     rows = []

@@ -8,8 +8,9 @@ height as staf_deploy.scale.person_sizes estimates it from their labelled limbs,
 network input's scale: one labelled person gives one point per height. The limbs' shares of
 a standing height are fitted on the training split of train/coco (people with every keypoint
 labelled, upright). The band is the run of sizes around the best one where the mean OKS stays
-within BAND_SHARE of the best; --record writes the band, the best size, the limbs' shares and
-the ladder of heights into the model card's `scale` entry, where the runtime reads them.
+within BAND_SHARE of the best; --record writes the curve, the band, the best size, the limbs'
+shares and the ladder of heights into the model card's `scale` entry, where the runtime reads
+them (staf_deploy.scale chooses heights by the curve).
 
     python -m bench scale_band [--models M.onnx] [--record]
 """
@@ -27,6 +28,7 @@ TITLE = "Accuracy by person size"
 HEIGHTS = (152, 192, 232, 296, 368, 464, 576, 720, 896)  # the ladder: 1.25x a rung
 SIZE_BINS = 2.0 ** np.arange(3.5, 10.01, 0.5)  # network pixels, edges
 BAND_SHARE = 0.9
+MIN_PEOPLE = 10  # a size bin with fewer (person, height) points is left out of the band and curve
 # The limbs a size is estimated from, by COCO-17 name: the torso's sides and widths, the arms'
 # and legs' segments, the head's width.
 SIZE_LIMBS = [("left_shoulder", "right_shoulder"), ("left_hip", "right_hip"),
@@ -157,7 +159,7 @@ def curve(rows):
     return bins
 
 
-def band_of(bins, share=BAND_SHARE, min_people=10):
+def band_of(bins, share=BAND_SHARE, min_people=MIN_PEOPLE):
     """(low, high, best) in network pixels: the bins around the best-scoring one (mean OKS
     over 3 neighbouring bins, bins of min_people or more) that stay within `share` of it."""
     usable = [b for b in bins if b["people"] >= min_people]
@@ -224,22 +226,27 @@ def run(args):
             print(f"  {b['from']:6.0f}-{b['to']:<6.0f} {b['people']:4d} people  mean OKS "
                   f"{b['mean_oks']:.3f}  " + " ".join(f"{g} {v:.2f}" for g, v in b["placed"].items()))
         if args.record:
-            record_scale(model, {
-                "size_limbs": [list(pair) for pair in SIZE_LIMBS],
-                "limb_per_height": [round(float(s), 4) for s in shares],
-                "person_height_band": [round(low), round(high)], "best_person_height": round(best),
-                "heights": list(HEIGHTS),
-                "measured": {"ground_truth": "human labels: shared/data/labelled and the held-out "
-                                             "split of train/coco",
-                             "command": "python -m bench scale_band --record",
-                             "date": datetime.date.today().isoformat(),
-                             "machine": machine_line(machine()),
-                             "mean_oks_by_size": [{"from": round(b["from"], 1),
-                                                   "to": round(b["to"], 1), "people": b["people"],
-                                                   "mean_oks": round(b["mean_oks"], 3)}
-                                                  for b in curves["all"]]}})
+            record_scale(model, scale_entry(shares, curves["all"], results[-1]["band"]))
     return {"limb_shares": dict(zip([f"{a}-{b}" for a, b in SIZE_LIMBS], shares.tolist())),
             "fitted_on_people": fitted_on, "heights": list(HEIGHTS), "results": results}
+
+
+def scale_entry(shares, bins, band):
+    """The model card's `scale` entry from the fitted limb shares and the measured curve."""
+    low, high, best = band
+    return {"size_limbs": [list(pair) for pair in SIZE_LIMBS],
+            "limb_per_height": [round(float(s), 4) for s in shares],
+            "person_height_band": [round(low), round(high)], "best_person_height": round(best),
+            "heights": list(HEIGHTS),
+            "accuracy_by_size": [[round(float(np.sqrt(b["from"] * b["to"])), 1),
+                                  round(b["mean_oks"], 3)] for b in bins
+                                 if b["people"] >= MIN_PEOPLE],
+            "measured": {"ground_truth": "human labels: shared/data/labelled and the held-out "
+                                         "split of train/coco",
+                         "command": "python -m bench scale_band --record",
+                         "date": datetime.date.today().isoformat(),
+                         "machine": machine_line(machine()),
+                         "points_by_size": [b["people"] for b in bins]}}
 
 
 def record_scale(path, scale):

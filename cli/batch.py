@@ -27,8 +27,10 @@ def _track_choices(name):
               show_default=True, help="onnxruntime execution provider, as staf-track's.")
 @click.option("--precision", type=click.Choice(_track_choices("precision")), default="auto",
               show_default=True, help="Network arithmetic, as staf-track's.")
-@click.option("--height", type=click.IntRange(64, 2048), default=None,
-              help="Network input height in pixels (default: the model card's).")
+@click.option("--height", type=staf_track.HeightType(), default="auto", show_default=True,
+              help=staf_track.HEIGHT_HELP)
+@click.option("--budget", type=click.FloatRange(0, min_open=True), default=2.0,
+              show_default=True, help=staf_track.BUDGET_HELP)
 @click.option("--multi-scale", is_flag=True, help="As staf-track's --multi-scale.")
 @click.option("--stride", type=staf_track.StrideType(), default=1, show_default=True,
               help=staf_track.STRIDE_HELP + " auto is chosen for each video.")
@@ -46,8 +48,8 @@ def _track_choices(name):
               help="Try again the videos that failed in an earlier run (by default a re-run "
               "only does the videos not tried yet).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def main(inputs, output_dir, output_format, model, provider, precision, height, multi_scale,
-         stride, fps, workers, cpus_per_task, gpus_per_task, address, retry_failed, quiet):
+def main(inputs, output_dir, output_format, model, provider, precision, height, budget,
+         multi_scale, stride, fps, workers, cpus_per_task, gpus_per_task, address, retry_failed, quiet):
     """Track every video in INPUTS (files, folders, globs, or .txt lists of paths or URLs).
 
     A video may be a folder of frames, as in staf-track: a folder holding images (found in
@@ -94,7 +96,7 @@ def main(inputs, output_dir, output_format, model, provider, precision, height, 
     todo = [video for video in videos if video not in records]
     # onnxruntime's intra-op threads: the CPUs Ray gives each task.
     options = TrackOptions(model=model, provider=provider, precision=precision, height=height,
-                           multi_scale=multi_scale, threads=cpus_per_task,
+                           budget=budget, multi_scale=multi_scale, threads=cpus_per_task,
                            stride=stride)
     if todo:
         records.update(_run_on_ray(todo, outputs, output_format, options, fps, workers,

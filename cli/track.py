@@ -393,6 +393,7 @@ def run_live(source_name, output, options, *, output_format="json", render=None,
     summary = (f"{source_name}: {frames_done} frames tracked in {elapsed:.1f} s "
                f"({frames_done / elapsed:.1f} fps; {FPS_LEAVES_OUT}, {compiled:.1f} s of "
                f"compiling), {len(tracks)} tracks; {source.report()}"
+               f"{'; ' + tracker.passes.summary() if tracker.scale is not None else ''}"
                f"{'; ' + ended if ended else ''}; wrote {output}"
                + (f" and {render}" if render is not None else ""))
     if source.lost and ended is None:

@@ -223,6 +223,13 @@ def _check_scale(scale, keypoints, stride):
         "'scale.person_height_band' must be [smallest, largest] network pixels")
     _expect(isinstance(best, (int, float)) and band[0] <= best <= band[1],
             "'scale.best_person_height' must lie in the band")
+    curve = scale.get("accuracy_by_size")
+    _expect(isinstance(curve, list) and len(curve) >= 2 and all(
+        isinstance(point, list) and len(point) == 2 and all(isinstance(v, (int, float))
+                                                             for v in point)
+        and point[0] > 0 and 0 <= point[1] <= 1 for point in curve)
+        and all(a[0] < b[0] for a, b in zip(curve, curve[1:])),
+        "'scale.accuracy_by_size' must be [size, mean OKS] points, sizes ascending")
     heights = scale.get("heights")
     _expect(isinstance(heights, list) and heights and all(
         _is_count(h) and h % stride == 0 for h in heights),

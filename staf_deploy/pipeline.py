@@ -9,6 +9,7 @@
 import time as clock
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -253,8 +254,9 @@ class Tracker:
 
     def _sizes(self, keypoints):
         """Each pose's size (staf_deploy.scale.person_sizes), in the keypoints' units."""
-        return person_sizes(np.reshape(keypoints, (len(keypoints), -1, 3)),
-                            self.scale.size_limbs, self.scale.limb_per_height)
+        keypoints = np.asarray(keypoints, np.float32).reshape(len(keypoints), -1, 3) \
+            if len(keypoints) else np.zeros((0, len(self.card.skeleton.keypoints), 3))
+        return person_sizes(keypoints, self.scale.size_limbs, self.scale.limb_per_height)
 
     def _scale_per_height(self, frame_shape):
         """Network pixels per source pixel, per unit of input height, for this frame."""
@@ -263,9 +265,19 @@ class Tracker:
 
     def _photo_fields(self, frame):
         """A photo's fields: a cheap first pass at half the default height finds the people,
-        then a pass at the height that fits them (the largest the budget pays for where the
-        first pass found no one), mirrored too where the budget pays for both. The budget
-        counts plain passes: --flip and --multi-scale multiply what each pass runs."""
+        then a pass at the height that fits them (fit_photo)."""
+        first, height, flip = self.fit_photo(frame)
+        if height == first.height and flip == self.options.flip:
+            return first.fields
+        self.passes.ran(self._run_heights(height, flip), "flipped" if flip else "")
+        return self.network(frame, height, fresh=True, flip=flip)
+
+    def fit_photo(self, frame):
+        """(the first pass, the height that fits the photo's people, whether to flip): the
+        first pass runs at the ladder's rung nearest half the default height; the fitting
+        height is the largest the budget pays for where it found no one, and the pass is
+        mirrored too where the budget pays for both. The budget counts plain passes: --flip
+        and --multi-scale multiply what each pass runs."""
         default, budget = self.card.default_height, self.options.budget
         first_height = nearest(self.scale.heights, default / 2)
         first = self.network(frame, first_height, fresh=True, flip=self.options.flip)
@@ -275,13 +287,10 @@ class Tracker:
         affordable = [h for h in self.scale.heights if cost(h, default) <= left] \
             or [first_height]
         sizes = self._sizes(first.to_source(found.keypoints, frame.shape))
-        height = fitting_height(sizes, self._scale_per_height(frame.shape), self.scale)
-        height = nearest(affordable, height or max(affordable))
+        height = fitting_height(sizes, self._scale_per_height(frame.shape), self.scale,
+                                affordable) or max(affordable)
         flip = self.options.flip or 2 * cost(height, default) <= left
-        if height == first_height and flip == self.options.flip:
-            return first
-        self.passes.ran(self._run_heights(height, flip), "flipped" if flip else "")
-        return self.network(frame, height, fresh=True, flip=flip)
+        return FirstPass(first, first_height, found), height, flip
 
     def _with_discovered(self, frame, poses, grid_to_source, height):
         """The poses, with those that a fresh pass at the finer `height` finds where none of
@@ -303,6 +312,13 @@ class Tracker:
         scores = np.concatenate([poses.scores, found.scores[new]])
         order = np.argsort(-scores, kind="stable")
         return Poses(all_keypoints[order], scores[order])
+
+
+class FirstPass(NamedTuple):
+    """A photo's cheap first pass: its fields, its input height and the poses it found."""
+    fields: object
+    height: int
+    poses: Poses
 
 
 def covered(poses, others, margin=0.2):

@@ -1,14 +1,15 @@
 """The network's input height chosen from the people it sees.
 
 The network finds people best when they are a certain size in network pixels: the model
-card's `scale` entry (ScaleCard) says which band of sizes, measured on human labels by
-`python -m bench scale`. A person's size is their height as a standing person's keypoints
+card's `scale` entry (ScaleCard) holds its accuracy against the person's size, and the band of
+sizes it handles best, measured on human labels by `python -m bench scale_band`. A person's size is their height as a standing person's keypoints
 span it (eyes to ankles), estimated from whatever limbs were found: each limb's length over
 its usual share of that height, the median over the limbs (so that a sitting or half-seen
 person still has a size).
 
-Video (HeightChooser): the tracked people's sizes choose the next frames' height from the
-card's ladder, with hysteresis; a discovery pass at a finer height, paid for from a budget of
+A height is chosen for the people seen (fitting_height): the one where that curve predicts the
+best mean accuracy for all of them. Video (HeightChooser): the tracked people's sizes choose
+the next frames' height from the card's ladder, with hysteresis; a discovery pass at a finer height, paid for from a budget of
 network pixels per frame, finds people too small for the current height. Photos
 (photo_passes): a cheap first pass, then the pass at the height that fits the people found.
 """
@@ -19,6 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 
 
+# A lower height whose predicted mean OKS is within this of the best height's is taken instead.
+CHEAPER_WITHIN = 0.01
+
+
 @dataclass(frozen=True)
 class ScaleCard:
     """A model card's `scale` entry: where the network is good, and the heights it may run at."""
@@ -27,6 +32,9 @@ class ScaleCard:
     band: tuple  # (smallest, largest) person size in network pixels it handles best
     best: float  # the size where it does best
     heights: tuple  # the ladder of input heights, ascending
+    # The measured curve: mean OKS of a person against their size in network pixels.
+    curve_sizes: np.ndarray
+    curve_accuracy: np.ndarray
 
     @classmethod
     def from_dict(cls, scale, keypoints):
@@ -36,7 +44,15 @@ class ScaleCard:
                    limb_per_height=np.asarray(scale["limb_per_height"], np.float64),
                    band=tuple(float(v) for v in scale["person_height_band"]),
                    best=float(scale["best_person_height"]),
-                   heights=tuple(sorted(scale["heights"])))
+                   heights=tuple(sorted(scale["heights"])),
+                   curve_sizes=np.array([size for size, _ in scale["accuracy_by_size"]], float),
+                   curve_accuracy=np.array([oks for _, oks in scale["accuracy_by_size"]], float))
+
+    def accuracy(self, sizes):
+        """The curve's mean OKS for people of these sizes (network pixels), interpolated in
+        log size; past its ends, its end values."""
+        return np.interp(np.log(np.maximum(sizes, 1e-3)), np.log(self.curve_sizes),
+                         self.curve_accuracy)
 
 
 def person_sizes(keypoints, size_limbs, limb_per_height):
@@ -60,15 +76,19 @@ def cost(height, default_height):
     return (height / default_height) ** 2
 
 
-def fitting_height(sizes, frame_scale_per_height, scale_card):
-    """The ladder height that brings the median person (`sizes` in source pixels) nearest the
-    card's best size; `frame_scale_per_height` is network pixels per source pixel per unit of
-    height (1 / frame height, for a frame not too wide). None without people."""
+def fitting_height(sizes, frame_scale_per_height, scale_card, heights=None):
+    """The height of `heights` (default: the card's ladder) at which the card's curve predicts
+    the best mean accuracy for people of `sizes` (source pixels); of the heights within
+    CHEAPER_WITHIN of that, the lowest. `frame_scale_per_height` is network pixels per source
+    pixel per unit of height (1 / frame height, for a frame not too wide). None without people.
+    """
     sizes = sizes[sizes > 0]
     if len(sizes) == 0:
         return None
-    wanted = scale_card.best / (np.median(sizes) * frame_scale_per_height)
-    return nearest(scale_card.heights, wanted)
+    heights = np.asarray(heights or scale_card.heights, np.float64)
+    predicted = scale_card.accuracy(sizes[None, :] * heights[:, None] *
+                                    frame_scale_per_height).mean(axis=1)
+    return int(heights[np.argmax(predicted >= predicted.max() - CHEAPER_WITHIN)])
 
 
 class HeightChooser:
@@ -115,7 +135,8 @@ class HeightChooser:
 
     def update(self, sizes, frame_scale_per_height):
         """After a frame: the tracked people's sizes (source pixels) ask for a height."""
-        wanted = fitting_height(sizes, frame_scale_per_height, self.card) or self.default_height
+        wanted = fitting_height(sizes, frame_scale_per_height, self.card, self.heights) \
+            or self.default_height
         rung = self.heights.index(self.height)
         step = int(np.sign(self.heights.index(nearest(self.heights, wanted)) - rung))
         if step == 0 or step != self.asked_for:

@@ -3,6 +3,7 @@ budget, the discovery pass, the state and the tracklets carried across a change 
 photos' two passes, and the card's `scale` entry."""
 
 import json
+import re
 from dataclasses import replace
 
 import cv2
@@ -21,7 +22,8 @@ from staf_models import DEFAULT_MODEL, MODELS_DIR
 LADDER = (152, 192, 232, 296, 368, 464, 576, 720, 896)
 CARD = ScaleCard(size_limbs=np.array([[0, 1], [1, 2], [2, 3]]),
                  limb_per_height=np.array([0.25, 0.5, 0.25]), band=(128.0, 362.0), best=215.0,
-                 heights=LADDER)
+                 heights=LADDER, curve_sizes=np.array([32.0, 64, 128, 215, 362, 724]),
+                 curve_accuracy=np.array([0.0, 0.3, 0.6, 0.72, 0.62, 0.3]))
 
 
 def slow_sizes(keypoints, limbs, shares):
@@ -45,12 +47,23 @@ def test_a_size_is_the_median_over_the_found_limbs_of_length_over_share():
     assert person_sizes(np.zeros((0, 4, 3)), CARD.size_limbs, CARD.limb_per_height).shape == (0,)
 
 
-def test_the_fitting_height_brings_the_median_person_nearest_the_best_size():
+def slow_fitting_height(sizes, frame_height, heights):
+    predicted = [np.mean([np.interp(np.log(size * h / frame_height), np.log(CARD.curve_sizes),
+                                    CARD.curve_accuracy) for size in sizes]) for h in heights]
+    return min(h for h, p in zip(heights, predicted) if p >= max(predicted) - 0.01)
+
+
+def test_the_fitting_height_is_the_cheapest_of_the_best_predicted_by_the_curve():
     frame_height = 600
     # 100 px people in a 600 px frame: 215 network px at a height of 1290, off the ladder's top.
     assert fitting_height(np.array([100.0]), 1 / frame_height, CARD) == 896
-    # 400 px people: 215 px at a height of 322 -> 296 (nearest by ratio).
+    assert fitting_height(np.array([100.0]), 1 / frame_height, CARD, [296, 368, 464]) == 464
+    # 400 px people: 215 px at a height of 322; 296 predicts 0.70, 368 within 0.01 of it.
     assert fitting_height(np.array([400.0, 390, 410, 0]), 1 / frame_height, CARD) == 296
+    # A crowd of small people and one large person: the large one is not pushed off the curve.
+    mixed = np.array([60.0] * 5 + [550.0])
+    assert fitting_height(mixed, 1 / frame_height, CARD) == slow_fitting_height(
+        mixed, frame_height, LADDER)
     assert fitting_height(np.array([0.0]), 1 / frame_height, CARD) is None
 
 
@@ -138,12 +151,13 @@ def test_the_shipped_cards_carry_a_scale_that_parses():
     (lambda s: s.update(person_height_band=[300, 100]), "[smallest, largest]"),
     (lambda s: s.update(best_person_height=5), "must lie in the band"),
     (lambda s: s.update(heights=[100]), "multiples of the stride"),
+    (lambda s: s.update(accuracy_by_size=[[64, 0.5], [32, 0.6]]), "[size, mean OKS] points"),
 ])
 def test_a_bad_scale_entry_is_one_clear_error(change, problem):
     raw = read_model_card(DEFAULT_MODEL).raw
     card = json.loads(json.dumps(raw))
     change(card["scale"])
-    with pytest.raises(CardError, match=f"bad model card: 'scale.*{problem[:20]}"):
+    with pytest.raises(CardError, match="bad model card: .scale.*" + re.escape(problem)):
         parse_card(json.dumps(card))
 
 
@@ -182,12 +196,14 @@ def tracks_over(frames, schedule):
 
 
 def test_ids_hold_across_a_change_of_height():
-    frames = first_frames(16)
-    tracker, switched = tracks_over(frames, [(368, None)] * 8 + [(464, None)] * 8)
-    assert tracker.passes.counts == {"368": 8, "464": 8}
-    assert len(switched[7]) >= 2 and switched[7] <= switched[8] | switched[9]
-    _, low = tracks_over(frames, [(368, None)] * 16)
-    _, high = tracks_over(frames, [(464, None)] * 16)
+    # Without the tracklets moved to the new grid, the walker seen before the change would
+    # come back as three new ids after it.
+    frames = first_frames(26)
+    tracker, switched = tracks_over(frames, [(368, None)] * 18 + [(464, None)] * 8)
+    assert tracker.passes.counts == {"368": 18, "464": 8}
+    assert switched[17] and all(switched[17] <= ids for ids in switched[18:])
+    _, low = tracks_over(frames, [(368, None)] * 26)
+    _, high = tracks_over(frames, [(464, None)] * 26)
     assert len(set().union(*switched)) <= max(len(set().union(*low)), len(set().union(*high)))
 
 

@@ -18,7 +18,7 @@ from .interpolation import interpolated_frame
 from .poses import Decoder, DecoderOptions, Poses
 from .results import FrameResult, Person
 from .scale import HeightChooser, PassLog, cost, fitting_height, nearest, person_sizes
-from .step import NetworkStep, network_input_size
+from .step import NetworkStep, average_fields, network_input_size
 from .tracks import Detections, PoseTracker, TrackerOptions
 from .video import ASSUMED_FPS, ShotChangeDetector
 
@@ -264,33 +264,51 @@ class Tracker:
         return network_input_size(*frame_shape[:2], default, self.card.stride)[0] / default
 
     def _photo_fields(self, frame):
-        """A photo's fields: a cheap first pass at half the default height finds the people,
-        then a pass at the height that fits them (fit_photo)."""
-        first, height, flip = self.fit_photo(frame)
-        if height == first.height and flip == self.options.flip:
-            return first.fields
-        self.passes.ran(self._run_heights(height, flip), "flipped" if flip else "")
-        return self.network(frame, height, fresh=True, flip=flip)
+        """A photo's fields: a cheap first pass finds the people (first_pass), then the passes
+        photo_heights chooses for them run, and all their fields are averaged, the first
+        pass's included (bench/experiments/photo_passes.py: better than the fitting pass alone,
+        or mirrored, for the same budget)."""
+        first = self.first_pass(frame)
+        heights = self.photo_heights(first, frame.shape)
+        runs = [first.fields if height == first.height else self._fresh_pass(frame, height)
+                for height in heights]
+        return average_fields(runs + ([] if first.height in heights else [first.fields]))
 
-    def fit_photo(self, frame):
-        """(the first pass, the height that fits the photo's people, whether to flip): the
-        first pass runs at the ladder's rung nearest half the default height; the fitting
-        height is the largest the budget pays for where it found no one, and the pass is
-        mirrored too where the budget pays for both. The budget counts plain passes: --flip
-        and --multi-scale multiply what each pass runs."""
-        default, budget = self.card.default_height, self.options.budget
-        first_height = nearest(self.scale.heights, default / 2)
-        first = self.network(frame, first_height, fresh=True, flip=self.options.flip)
-        self.passes.ran(self._run_heights(first_height, self.options.flip), "first pass")
-        found = self.decoder(first.heatmaps, first.pafs)
-        left = budget - cost(first_height, default)
-        affordable = [h for h in self.scale.heights if cost(h, default) <= left] \
-            or [first_height]
-        sizes = self._sizes(first.to_source(found.keypoints, frame.shape))
-        height = fitting_height(sizes, self._scale_per_height(frame.shape), self.scale,
+    def _fresh_pass(self, frame, height):
+        self.passes.ran(self._run_heights(height, self.options.flip))
+        return self.network(frame, height, fresh=True, flip=self.options.flip)
+
+    def first_pass(self, frame):
+        """A photo's first pass, at the ladder's rung nearest half the default height."""
+        height = nearest(self.scale.heights, self.card.default_height / 2)
+        fields = self.network(frame, height, fresh=True, flip=self.options.flip)
+        self.passes.ran(self._run_heights(height, self.options.flip), "first pass")
+        poses = self.decoder(fields.heatmaps, fields.pafs)
+        return FirstPass(fields, height, self._sizes(fields.to_source(poses.keypoints,
+                                                                      frame.shape)))
+
+    def photo_heights(self, first, frame_shape):
+        """The heights to run a photo at after its first pass, within the budget (counted in
+        plain passes: --flip and --multi-scale multiply what each runs): the one that fits the
+        people found (the largest affordable where it found no one), then the ladder's rungs
+        next to it, one above, one below, two above, ..., while the budget pays. The first
+        pass's height may be among them: its fields are already there."""
+        default, ladder = self.card.default_height, list(self.scale.heights)
+        left = self.options.budget - cost(first.height, default)
+        affordable = [h for h in ladder if cost(h, default) <= left]
+        if not affordable:
+            return []
+        height = fitting_height(first.sizes, self._scale_per_height(frame_shape), self.scale,
                                 affordable) or max(affordable)
-        flip = self.options.flip or 2 * cost(height, default) <= left
-        return FirstPass(first, first_height, found), height, flip
+        if height != first.height:
+            left -= cost(height, default)
+        chosen, rung = [height], ladder.index(height)
+        for step in (1, -1, 2, -2, 3, -3):
+            if 0 <= rung + step < len(ladder) and ladder[rung + step] != first.height \
+                    and cost(ladder[rung + step], default) <= left:
+                chosen.append(ladder[rung + step])
+                left -= cost(ladder[rung + step], default)
+        return chosen
 
     def _with_discovered(self, frame, poses, grid_to_source, height):
         """The poses, with those that a fresh pass at the finer `height` finds where none of
@@ -315,10 +333,11 @@ class Tracker:
 
 
 class FirstPass(NamedTuple):
-    """A photo's cheap first pass: its fields, its input height and the poses it found."""
+    """A photo's cheap first pass: its fields, its input height, the sizes (source pixels) of
+    the people it found."""
     fields: object
     height: int
-    poses: Poses
+    sizes: np.ndarray
 
 
 def covered(poses, others, margin=0.2):

@@ -36,6 +36,7 @@ class Fields:
     pafs: np.ndarray  # (2 * limbs, h, w)
     tafs: np.ndarray  # (2 * links, h, w)
     grid_to_source: float  # source pixels per grid cell
+    valid: tuple | None = None  # (rows, columns) of the grid that the frame covers (not padding)
 
     def to_source(self, keypoints, frame_shape):
         """Grid [x, y, c] -> pixels of the source frame (of `frame_shape`); a cell's centre is
@@ -176,20 +177,9 @@ class NetworkStep:
         for run_height, _ in runs:
             if run_height not in inputs:
                 inputs[run_height] = network_image(frame_bgr, run_height, self.stride)
-        outputs = [self._run_scale(None if fresh else i, frame_bgr.shape, inputs[run_height],
-                                   run_height, mirrored)
-                   for i, (run_height, mirrored) in enumerate(runs)]
-        (fields, scale, valid), rest = outputs[0], outputs[1:]
-        if rest:
-            fields = [f[:, :valid[0], :valid[1]] for f in fields]
-            for other, _, other_valid in rest:
-                for total, field in zip(fields, other):
-                    field = field[:, :other_valid[0], :other_valid[1]]
-                    # A mirrored run's fields are on its own height's grid already.
-                    total += field if field.shape[1:] == tuple(valid) else \
-                        resize_channels(field, valid)
-            fields = [f / len(outputs) for f in fields]
-        return Fields(*fields, grid_to_source=self.stride / scale)
+        return average_fields([self._run_scale(None if fresh else i, frame_bgr.shape,
+                                               inputs[run_height], run_height, mirrored)
+                               for i, (run_height, mirrored) in enumerate(runs)])
 
     def _run_scale(self, index, frame_shape, network_input, height, mirrored):
         """One run; `index` is the run whose state it takes and keeps, or None: a fresh pass."""
@@ -240,8 +230,8 @@ class NetworkStep:
         fields = [outputs[i].numpy()[0] for i in range(len(FIELD_NAMES))]
         if mirrored:
             fields = self.mirror(*fields)
-        valid = (-(-h // self.stride), -(-w // self.stride))
-        return fields, scale, valid
+        return Fields(*fields, grid_to_source=self.stride / scale,
+                      valid=(-(-h // self.stride), -(-w // self.stride)))
 
     def _run(self, image, state):
         binding = self.session.io_binding()
@@ -315,6 +305,24 @@ def zero_state(card, grid):
     sizes = grid_sizes(card, grid)
     return [np.zeros([sizes.get(dim, dim) for dim in spec.shape], dtype=np.float32)
             for spec in card.state]
+
+
+def average_fields(runs):
+    """The mean of several runs' Fields of one frame, on the first run's grid: each cut to the
+    part the frame covers, then resized bilinearly to the first's (a mirrored run's fields are
+    on its own height's grid already). One run's Fields come back as they are."""
+    first = runs[0]
+    if len(runs) == 1:
+        return first
+    rows, columns = first.valid
+    totals = [f[:, :rows, :columns].copy() for f in (first.heatmaps, first.pafs, first.tafs)]
+    for other in runs[1:]:
+        for total, field in zip(totals, (other.heatmaps, other.pafs, other.tafs)):
+            field = field[:, :other.valid[0], :other.valid[1]]
+            total += field if field.shape[1:] == (rows, columns) else \
+                resize_channels(field, (rows, columns))
+    return Fields(*(total / len(runs) for total in totals), grid_to_source=first.grid_to_source,
+                  valid=first.valid)
 
 
 def resized_state(card, state, grid):

@@ -13,6 +13,7 @@ import pytest
 from conftest import SAMPLE, SHARED_DATA, frames_from  # noqa: F401
 from staf_deploy.card import CardError, ModelCard, parse_card
 from staf_deploy.pipeline import TrackOptions, Tracker, covered
+from staf_deploy.step import average_fields
 from staf_deploy.scale import HeightChooser, PassLog, ScaleCard, cost, fitting_height, \
     person_sizes
 from staf_deploy.step import NetworkStep, read_model_card
@@ -221,9 +222,36 @@ def test_a_photo_runs_a_first_pass_then_the_height_that_fits_its_people():
         tracker = Tracker(TrackOptions(provider="cpu", stills=True))
         assert tracker.track_frame(image).people
         names = list(tracker.passes.counts)
-        assert names[0] == "192 first pass" and len(names) == 2
-        assert fits(int(names[1].split()[0])), names
+        assert names[0] == "192 first pass" and len(names) >= 2
+        assert fits(int(names[1].split()[0])), names  # the fitting pass; its neighbours follow
         assert tracker.passes.pixels <= 2.0 + 1e-9
+
+
+def test_a_photos_passes_spend_the_budget_around_the_fitting_height():
+    tracker = Tracker(TrackOptions(provider="cpu", stills=True, budget=2.0))
+    first = tracker.first_pass(cv2.imread(str(SHARED_DATA / "astronaut.png")))
+    heights = tracker.photo_heights(first, (512, 512, 3))
+    assert heights[0] < 368 and len(set(heights)) == len(heights)
+    assert cost(first.height, 368) + sum(cost(h, 368) for h in heights
+                                         if h != first.height) <= 2.0
+    ladder = list(LADDER)
+    assert {abs(ladder.index(h) - ladder.index(heights[0])) for h in heights[1:]} <= {1, 2, 3}
+    nobody = tracker.first_pass(np.zeros((480, 640, 3), np.uint8))
+    assert nobody.sizes.shape == (0,)
+    assert tracker.photo_heights(nobody, (480, 640, 3))[0] == 464  # the largest it can pay for
+    assert replace(tracker.options, budget=0.2) and Tracker(TrackOptions(
+        provider="cpu", stills=True, budget=0.2)).photo_heights(first, (512, 512, 3)) == []
+
+
+def test_averaged_fields_lie_on_the_first_runs_grid():
+    step = NetworkStep(DEFAULT_MODEL, provider="cpu")
+    frame = first_frames(1)[0]
+    fine, coarse = step(frame, 464, fresh=True), step(frame, 192, fresh=True)
+    mean = average_fields([fine, coarse])
+    assert mean.heatmaps.shape[1:] == fine.valid and mean.grid_to_source == fine.grid_to_source
+    assert np.allclose(average_fields([fine, fine]).pafs,
+                       fine.pafs[:, :fine.valid[0], :fine.valid[1]])
+    assert average_fields([fine]) is fine
 
 
 def test_the_budget_must_be_positive():

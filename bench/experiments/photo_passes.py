@@ -1,0 +1,87 @@
+"""How a photo's passes are combined: pick the pass that fits the people, or average its fields
+with the cheap first pass's (and mirror images'), each within the same budget of network pixels.
+
+Every variant runs the same first pass at 192 (Tracker.first_pass) and chooses the fitting
+height from the model card's accuracy-by-size curve among the heights its budget leaves; they
+differ in what they average:
+- "fitted": the fitting pass alone, mirrored too where the budget pays for both;
+- "fitted + first": that, averaged with the first pass's fields (already paid for);
+- "fitted + first, both mirrored": the first pass mirrored too (0.27x more), the fitting height
+  from what is left, mirrored where that pays; all averaged;
+- "fitted + its neighbours + first": the fitting pass, then the ladder's rungs next to it (one
+  above, one below, two above, ...) while the budget pays, none mirrored; all averaged with
+  the first pass (Tracker.photo_heights: the default).
+Ground truth: human labels, pooled OKS AP on shared/data/labelled and on the held-out split of
+train/coco (bench.labelled's detector, each image a photo).
+
+    python -m bench.experiments.photo_passes [--budget 2] [--json F]
+"""
+
+import argparse
+import json
+
+from bench.common import DATA
+from staf_deploy.scale import cost, fitting_height
+from staf_deploy.step import average_fields
+
+
+def fitted(tracker, frame, with_first=False, budget_for_first=1):
+    """The fitting pass, mirrored where the budget pays for both; with the first pass's
+    fields (itself mirrored when budget_for_first is 2) where `with_first`."""
+    default = tracker.card.default_height
+    first = tracker.first_pass(frame)
+    runs = [first.fields]
+    if budget_for_first == 2:
+        runs = [tracker.network(frame, first.height, fresh=True, flip=True)]
+    left = tracker.options.budget - budget_for_first * cost(first.height, default)
+    affordable = [h for h in tracker.scale.heights if cost(h, default) <= left] or [first.height]
+    height = fitting_height(first.sizes, tracker._scale_per_height(frame.shape), tracker.scale,
+                            affordable) or max(affordable)
+    fitting = tracker.network(frame, height, fresh=True, flip=2 * cost(height, default) <= left)
+    return [fitting] + (runs if with_first else [])
+
+
+VARIANTS = {"fitted": fitted,
+            "fitted + first": lambda t, f: fitted(t, f, with_first=True),
+            "fitted + first, both mirrored": lambda t, f: fitted(t, f, True, budget_for_first=2),
+            "fitted + its neighbours + first": None}  # Tracker._photo_fields, the default
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--budget", type=float, default=2.0)
+    parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
+    parser.add_argument("--json", type=str)
+    args = parser.parse_args()
+
+    from bench.labelled import StafDetector, load_labelled, results_of
+    from staf_deploy.evaluation import coco
+    from staf_deploy.pipeline import TrackOptions, Tracker
+    from staf_export.validation import load_coco_held_out
+
+    sets = {"labelled": load_labelled(),
+            "coco-held-out": load_coco_held_out(DATA / "train" / "coco")}
+    rows = []
+    default = Tracker._photo_fields
+    for name in args.variants:
+        variant = VARIANTS[name]
+        Tracker._photo_fields = default if variant is None else \
+            lambda self, frame, variant=variant: average_fields(variant(self, frame))
+        detector = StafDetector(name, TrackOptions(provider="cpu", budget=args.budget,
+                                                   detect_shots=False,
+                                                   reidentify_by_appearance=False))
+        row = {"variant": name}
+        for set_name, labelled in sets.items():
+            results, seconds = results_of(detector, labelled.images)
+            figures = coco.evaluate(labelled.images, labelled.annotations, results)
+            row[set_name] = {k: figures[k] for k in ("AP", "AP50", "AR")}
+        rows.append(row)
+        print(f"{name:<32}" + "".join(f"{s}: AP {row[s]['AP']:5.1f} AR {row[s]['AR']:5.1f}  "
+                                      for s in sets), flush=True)
+    if args.json:
+        with open(args.json, "w") as out:
+            json.dump({"budget": args.budget, "rows": rows}, out, indent=2)
+
+
+if __name__ == "__main__":
+    main()

@@ -12,6 +12,10 @@
     python -m bench labelled    COCO keypoint AP against human labels, peers in the same run
     python -m bench peers       STAF against other pose trackers (bench/peers/)
     python -m bench stride      --stride 1-4: accuracy against speed, every frame written
+    python -m bench scale_band  accuracy against the person's size in network pixels (human
+                                labels); --record writes the curve and band into the cards
+    python -m bench adaptive_scale  the height that follows the people against fixed heights:
+                                photos, video, speed, peers in the same run
     python -m bench all         every section, written up whole in docs/BENCHMARKS.md
 
 `python -m bench NAME --help` lists a section's options; every section takes --json FILE.

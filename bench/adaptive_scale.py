@@ -24,6 +24,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from .common import DATA, REPO, SAMPLE, VTEST, Clip, kept_frames, machine, machine_line, \
@@ -159,6 +160,36 @@ def link_by_overlap(boxes, previous):
     return ids
 
 
+def reference_coverage(reference, results, chosen, iou=TEACHER_IOU):
+    """Per reference track of 10 frames or more: its frames, the frames a tracked person's box
+    overlaps its box by `iou` or more, and how dark the person is (mean grey level in their
+    box, 0-255): who is missed, and whether it is the dark-clothed."""
+    from staf_export.image_labels import box_iou
+
+    tracked = {r.index: np.array([box_of(p.keypoints) for p in r.people]).reshape(-1, 4)
+               for r in results}
+    grey = {index: cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+            for index, _, frame in kept_frames(chosen)}
+    tracks = {}
+    for frame in reference:
+        for person in frame.people:
+            box = box_of(person.keypoints)
+            entry = tracks.setdefault(person.id, {"frames": 0, "matched": 0, "grey": []})
+            entry["frames"] += 1
+            entry["matched"] += bool(len(tracked[frame.index]) and
+                                     box_iou(box, tracked[frame.index]).max() >= iou)
+            x0, y0, x1, y1 = box.astype(int)
+            entry["grey"].append(float(grey[frame.index][y0:y1 + 1, x0:x1 + 1].mean()))
+    return [{"track": track, "frames": entry["frames"], "matched": entry["matched"],
+             "grey": round(float(np.mean(entry["grey"])))}
+            for track, entry in sorted(tracks.items()) if entry["frames"] >= 10]
+
+
+def box_of(keypoints):
+    found = keypoints[keypoints[:, 2] > 0, :2]
+    return np.r_[found.min(axis=0), found.max(axis=0)]
+
+
 def track_clip(options, chosen):
     """(results, seconds, the Tracker) of one configuration on a clip."""
     from staf_deploy.pipeline import Tracker
@@ -173,7 +204,8 @@ def video(max_frames):
     from staf_deploy.video import open_video
 
     configurations = [("fixed 368 (old default)", plain(height=368)),
-                      ("auto (the default, budget 2)", plain())]
+                      ("auto (the default, budget 2)", plain()),
+                      ("auto, budget 3", plain(budget=3.0))]
     rows = []
     for chosen in CLIPS:
         chosen = replace(chosen, frames=min(chosen.frames, max_frames or chosen.frames))
@@ -182,6 +214,7 @@ def video(max_frames):
         for name, options in configurations:
             results, seconds, tracker = track_clip(options, chosen)
             figures = score(reference, results, info, tracker.card)
+            coverage = reference_coverage(reference, results, chosen)
             lengths = sorted(np.bincount([p.id for r in results for p in r.people]), reverse=True)
             rows.append({"clip": chosen.name, "first": chosen.first, "frames": len(results),
                          "configuration": name, "ap": figures["ap"], "mota": figures["mota"],
@@ -191,11 +224,13 @@ def video(max_frames):
                          "longest_tracks": [int(n) for n in lengths[:5] if n],
                          "fps": len(results) / seconds,
                          "network_pixels": tracker.passes.mean_cost(),
-                         "passes": dict(tracker.passes.counts)})
+                         "passes": dict(tracker.passes.counts), "coverage": coverage})
             row = rows[-1]
             print(f"{chosen.name[:40]:<40} {name:<30} AP {row['ap']:5.1f} MOTA {row['mota']:6.1f} "
                   f"sw {row['id_switches']:3d} people {row['people_per_frame']:4.2f} tracks "
-                  f"{row['tracks']:3d} {row['fps']:4.1f} fps {row['network_pixels']:.2f}x px",
+                  f"{row['tracks']:3d} {row['fps']:4.1f} fps {row['network_pixels']:.2f}x px; "
+                  "reference people matched: " + ", ".join(
+                      f"{c['matched']}/{c['frames']} (grey {c['grey']})" for c in coverage),
                   flush=True)
         rows.append({"clip": chosen.name, "configuration": "teacher (the reference)",
                      "people_per_frame": float(np.mean([len(r.people) for r in reference])),
@@ -209,6 +244,7 @@ def speed(no_peers):
     rows = []
     for name, options in (("fixed 368 (old default)", plain(height=368)),
                           ("auto (the default, budget 2)", plain()),
+                          ("auto, budget 3", plain(budget=3.0)),
                           ("fixed 368 --multi-scale --flip",
                            plain(height=368, multi_scale=True, flip=True))):
         rows.append(staf_fps(name, options))
@@ -253,6 +289,11 @@ def run(args):
     return figures
 
 
+def sample_rows(figures):
+    return [row for row in figures["video"]["rows"]
+            if row["clip"] == SAMPLE.name and "coverage" in row]
+
+
 def section(figures, out):
     lines = [f"One run on {figures['machine']}.", ""]
     if "photos" in figures:
@@ -281,7 +322,15 @@ def section(figures, out):
                           ", ".join(map(str, row.get("longest_tracks", []))),
                           f"{row['fps']:.1f}" if "fps" in row else "",
                           f"{row['network_pixels']:.2f}x" if "network_pixels" in row else ""]
-                         for row in figures["video"]["rows"]]), ""]
+                         for row in figures["video"]["rows"]]), "",
+                  "Per reference person (tracks of 10 frames or more) on the README sample: the "
+                  "frames where a tracked person's box overlaps theirs (IoU 0.3), of their "
+                  "frames; grey: how dark they are (mean grey level in their box).", "",
+                  table(["configuration", *[f"person {c['track']} (grey {c['grey']})"
+                                            for c in sample_rows(figures)[0]["coverage"]]],
+                        [[row["configuration"], *[f"{c['matched']} / {c['frames']}"
+                                                  for c in row["coverage"]]]
+                         for row in sample_rows(figures)]), ""]
     if "speed" in figures:
         speed_figures = figures["speed"]
         lines += [f"**Speed** on {speed_figures['video']}, {speed_figures['frames']} timed frames "

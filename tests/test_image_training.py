@@ -185,7 +185,7 @@ def test_the_torch_validation_detector_finds_what_staf_track_finds(model_one):
 
     image = cv2.imread(str(SHARED_DATA / "kite.jpg"))
     keypoints, scores = TorchStills(model_one).detect(image)
-    tracker = Tracker(TrackOptions(provider="cpu", stills=True,
+    tracker = Tracker(TrackOptions(provider="cpu", stills=True, height=368,  # TorchStills'
                                    model=str(REPO / "models" / "staf-I-B-coco18.onnx")))
     detections = tracker.track_frame(image).detections
     expected = to_coco17(detections.keypoints, slots_of(tracker.card.skeleton.keypoints))

@@ -22,7 +22,6 @@ it): the old default, the adaptive default, --multi-scale --flip, and YOLO11n-po
 import json
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -178,8 +177,10 @@ def reference_coverage(reference, results, chosen, iou=TEACHER_IOU):
             entry["frames"] += 1
             entry["matched"] += bool(len(tracked[frame.index]) and
                                      box_iou(box, tracked[frame.index]).max() >= iou)
-            x0, y0, x1, y1 = box.astype(int)
-            entry["grey"].append(float(grey[frame.index][y0:y1 + 1, x0:x1 + 1].mean()))
+            image = grey[frame.index]
+            x0, x1 = np.clip(box[[0, 2]], 0, image.shape[1] - 1).astype(int)
+            y0, y1 = np.clip(box[[1, 3]], 0, image.shape[0] - 1).astype(int)
+            entry["grey"].append(float(image[y0:y1 + 1, x0:x1 + 1].mean()))
     return [{"track": track, "frames": entry["frames"], "matched": entry["matched"],
              "grey": round(float(np.mean(entry["grey"])))}
             for track, entry in sorted(tracks.items()) if entry["frames"] >= 10]

@@ -224,7 +224,8 @@ def run(args):
               f"best)")
         for b in curves["all"]:
             print(f"  {b['from']:6.0f}-{b['to']:<6.0f} {b['people']:4d} people  mean OKS "
-                  f"{b['mean_oks']:.3f}  " + " ".join(f"{g} {v:.2f}" for g, v in b["placed"].items()))
+                  f"{b['mean_oks']:.3f}  "
+                  + " ".join(f"{g} {v:.2f}" for g, v in b["placed"].items()))
         if args.record:
             record_scale(model, scale_entry(shares, curves["all"], results[-1]["band"]))
     return {"limb_shares": dict(zip([f"{a}-{b}" for a, b in SIZE_LIMBS], shares.tolist())),

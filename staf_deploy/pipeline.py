@@ -19,13 +19,16 @@ from .poses import Decoder, DecoderOptions, Poses
 from .results import FrameResult, Person
 from .scale import HeightChooser, PassLog, cost, fitting_height, nearest, person_sizes
 from .step import NetworkStep, average_fields, network_input_size
-from .tracks import Detections, PoseTracker, TrackerOptions
+from .tracks import Detections, PoseTracker, TrackerOptions, keypoint_boxes
 from .video import ASSUMED_FPS, ShotChangeDetector
 
 # --stride auto: the largest stride that still runs the network on about this many frames a
 # second of video, and never one over MAX_AUTO_STRIDE.
 AUTO_PROCESSED_FPS = 10.0
 MAX_AUTO_STRIDE = 4
+# A photo's passes after the fitting one: rungs of the ladder from it, in the order the budget
+# buys them.
+PHOTO_NEIGHBOURS = (1, -1, 2, -2, 3, -3)
 
 
 @dataclass(frozen=True)
@@ -303,7 +306,7 @@ class Tracker:
         if height != first.height:
             left -= cost(height, default)
         chosen, rung = [height], ladder.index(height)
-        for step in (1, -1, 2, -2, 3, -3):
+        for step in PHOTO_NEIGHBOURS:
             if 0 <= rung + step < len(ladder) and ladder[rung + step] != first.height \
                     and cost(ladder[rung + step], default) <= left:
                 chosen.append(ladder[rung + step])
@@ -345,11 +348,8 @@ def covered(poses, others, margin=0.2):
     `margin` of its size on every side): a person `others` already has."""
     if len(others) == 0:
         return np.zeros(len(poses), bool)
-    present = others[:, :, 2] > 0
-    x, y = others[:, :, 0], others[:, :, 1]
-    low = np.stack([np.where(present, x, np.inf).min(1), np.where(present, y, np.inf).min(1)], 1)
-    high = np.stack([np.where(present, x, -np.inf).max(1),
-                     np.where(present, y, -np.inf).max(1)], 1)
+    boxes = keypoint_boxes(others)
+    low, high = boxes[:, :2], boxes[:, 2:]
     grow = margin * np.maximum(high - low, 1.0).max(axis=1, keepdims=True)
     low, high = low - grow, high + grow
     points, found = poses[:, None, :, :2], poses[:, None, :, 2] > 0  # (N, 1, K, 2), (N, 1, K)

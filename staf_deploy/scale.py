@@ -2,16 +2,17 @@
 
 The network finds people best when they are a certain size in network pixels: the model
 card's `scale` entry (ScaleCard) holds its accuracy against the person's size, and the band of
-sizes it handles best, measured on human labels by `python -m bench scale_band`. A person's size is their height as a standing person's keypoints
-span it (eyes to ankles), estimated from whatever limbs were found: each limb's length over
-its usual share of that height, the median over the limbs (so that a sitting or half-seen
-person still has a size).
+sizes it handles best, measured on human labels by `python -m bench scale_band`. A person's
+size is their height as a standing person's keypoints span it (eyes to ankles), estimated
+from whatever limbs were found: each limb's length over its usual share of that height, the
+median over the limbs (so that a sitting or half-seen person still has a size).
 
 A height is chosen for the people seen (fitting_height): the one where that curve predicts the
 best mean accuracy for all of them. Video (HeightChooser): the tracked people's sizes choose
-the next frames' height from the card's ladder, with hysteresis; a discovery pass at a finer height, paid for from a budget of
-network pixels per frame, finds people too small for the current height. Photos
-(photo_passes): a cheap first pass, then the pass at the height that fits the people found.
+the next frames' height from the card's ladder, with hysteresis; a discovery pass at a finer
+height, paid for from a budget of network pixels per frame, finds people too small for the
+current height. Photos (staf_deploy.pipeline.Tracker.photo_heights): a cheap first pass, then
+the height that fits the people found and its neighbours, their fields averaged.
 """
 
 from collections import Counter

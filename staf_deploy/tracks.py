@@ -64,7 +64,7 @@ class TrackerOptions:
     keep_tracks_at_shot_change: bool = True
 
 
-def _boxes(poses):
+def keypoint_boxes(poses):
     """(N, 4) [x0, y0, x1, y1] around each pose's present keypoints; empty poses get an empty box."""
     present = poses[:, :, 2] > 0
     x, y = poses[:, :, 0], poses[:, :, 1]
@@ -77,13 +77,13 @@ def _boxes(poses):
 
 def _extents(poses):
     """(N,) height and (N,) larger side of each pose's keypoint box (the height at least 1)."""
-    boxes = np.nan_to_num(_boxes(poses), neginf=0.0, posinf=0.0)
+    boxes = np.nan_to_num(keypoint_boxes(poses), neginf=0.0, posinf=0.0)
     height = boxes[:, 3] - boxes[:, 1]
     return np.maximum(height, 1.0), np.maximum(height, boxes[:, 2] - boxes[:, 0])
 
 
 def _centres(poses):
-    boxes = _boxes(poses)
+    boxes = keypoint_boxes(poses)
     return np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], axis=1)
 
 
@@ -226,7 +226,7 @@ class PoseTracker:
         previous = self.tracks.poses
         # Only pairs whose boxes come within the search margin can be linked: keeps the cost
         # linear in the number of people instead of quadratic.
-        before, now = _boxes(previous), _boxes(keypoints)
+        before, now = keypoint_boxes(previous), keypoint_boxes(keypoints)
         margin = options.taf_search_margin
         near_track, near_person = np.nonzero(
             linkable[:, None]

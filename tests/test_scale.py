@@ -10,14 +10,14 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import SAMPLE, SHARED_DATA, frames_from  # noqa: F401
+from conftest import SAMPLE, SHARED_DATA
 from staf_deploy.card import CardError, ModelCard, parse_card
 from staf_deploy.pipeline import TrackOptions, Tracker, covered
 from staf_deploy.step import average_fields
 from staf_deploy.scale import HeightChooser, PassLog, ScaleCard, cost, fitting_height, \
     person_sizes
 from staf_deploy.step import NetworkStep, read_model_card
-from staf_deploy.tracks import PoseTracker
+from staf_deploy.tracks import Detections, PoseTracker
 from staf_models import DEFAULT_MODEL, MODELS_DIR
 
 LADDER = (152, 192, 232, 296, 368, 464, 576, 720, 896)
@@ -125,8 +125,7 @@ def test_a_pose_is_covered_when_most_of_its_keypoints_lie_in_another_box():
 def test_rescaled_tracklets_keep_their_source_positions():
     tracker = PoseTracker(2, [(0, 0), (1, 1)], 8)
     pose = np.array([[[10.0, 20.0, 1.0], [12.0, 30.0, 0.8]]], np.float32)
-    tracker.update(__import__("staf_deploy.tracks", fromlist=["Detections"]).Detections(
-        pose, np.ones(1, np.float32)), None, 0.0)
+    tracker.update(Detections(pose, np.ones(1, np.float32)), None, 0.0)
     old_cell, new_cell = 8 / 0.5, 8 / 0.8  # source px per grid cell at two input heights
     before = (tracker.tracks.poses[..., :2] + 0.5) * old_cell - 0.5
     height = tracker.tracks.height.copy()

@@ -10,7 +10,9 @@ differ in what they average:
   from what is left, mirrored where that pays; all averaged;
 - "fitted + its neighbours + first": the fitting pass, then the ladder's rungs next to it (one
   above, one below, two above, ...) while the budget pays, none mirrored; all averaged with
-  the first pass (Tracker.photo_heights: the default).
+  the first pass (Tracker.photo_heights: the default);
+- "fitted + neighbours two rungs off + first": the same, the rungs two off the fitting height
+  bought first (a wider spread of scales, as --multi-scale's 2x apart).
 Ground truth: human labels, pooled OKS AP on shared/data/labelled and on the held-out split of
 train/coco (bench.labelled's detector, each image a photo).
 
@@ -44,7 +46,8 @@ def fitted(tracker, frame, with_first=False, budget_for_first=1):
 VARIANTS = {"fitted": fitted,
             "fitted + first": lambda t, f: fitted(t, f, with_first=True),
             "fitted + first, both mirrored": lambda t, f: fitted(t, f, True, budget_for_first=2),
-            "fitted + its neighbours + first": None}  # Tracker._photo_fields, the default
+            "fitted + its neighbours + first": None,  # Tracker._photo_fields, the default
+            "fitted + neighbours two rungs off + first": (2, -2, 1, -1, 3, -3)}
 
 
 def main():
@@ -56,16 +59,18 @@ def main():
 
     from bench.labelled import StafDetector, load_labelled, results_of
     from staf_deploy.evaluation import coco
+    from staf_deploy import pipeline
     from staf_deploy.pipeline import TrackOptions, Tracker
     from staf_export.validation import load_coco_held_out
 
     sets = {"labelled": load_labelled(),
             "coco-held-out": load_coco_held_out(DATA / "train" / "coco")}
     rows = []
-    default = Tracker._photo_fields
+    default, default_neighbours = Tracker._photo_fields, pipeline.PHOTO_NEIGHBOURS
     for name in args.variants:
         variant = VARIANTS[name]
-        Tracker._photo_fields = default if variant is None else \
+        pipeline.PHOTO_NEIGHBOURS = variant if isinstance(variant, tuple) else default_neighbours
+        Tracker._photo_fields = default if variant is None or isinstance(variant, tuple) else \
             lambda self, frame, variant=variant: average_fields(variant(self, frame))
         detector = StafDetector(name, TrackOptions(provider="cpu", budget=args.budget,
                                                    detect_shots=False,

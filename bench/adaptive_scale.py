@@ -312,8 +312,11 @@ def section(figures, out):
                   ""]
     if "video" in figures:
         lines += ["**Video.** Reference: the teacher cascade on every frame, linked into tracks "
-                  "by box overlap (not human labels; it favours no STAF height). AP and MOTA: "
-                  "PoseTrack totals, corrected rules.", "",
+                  "by box overlap (not human labels; it favours no STAF height, and it misses or "
+                  "fragments small people in the background, which then count against STAF). AP "
+                  "and MOTA: PoseTrack totals, corrected rules; MOTA is the mean of the joints' "
+                  "MOTAs, so a joint the reference shows in a frame or two swings it by hundreds "
+                  "of points.", "",
                   table(["clip", "configuration", "AP", "MOTA", "id switches", "people / frame",
                          "tracks", "longest tracks", "fps", "network pixels"],
                         [[row["clip"], row["configuration"],

@@ -307,22 +307,26 @@ def zero_state(card, grid):
             for spec in card.state]
 
 
-def average_fields(runs):
-    """The mean of several runs' Fields of one frame, on the first run's grid: each cut to the
-    part the frame covers, then resized bilinearly to the first's (a mirrored run's fields are
-    on its own height's grid already). One run's Fields come back as they are."""
+def average_fields(runs, weights=None):
+    """The mean of several runs' Fields of one frame (weighted by `weights`, where given), on
+    the first run's grid: each cut to the part the frame covers, then resized bilinearly to
+    the first's (a mirrored run's fields are on its own height's grid already). One run's
+    Fields come back as they are."""
     first = runs[0]
     if len(runs) == 1:
         return first
+    weights = np.ones(len(runs)) if weights is None else np.asarray(weights, np.float64)
+    weights = weights / weights.sum()
     rows, columns = first.valid
-    totals = [f[:, :rows, :columns].copy() for f in (first.heatmaps, first.pafs, first.tafs)]
-    for other in runs[1:]:
+    totals = [weights[0] * f[:, :rows, :columns] for f in (first.heatmaps, first.pafs,
+                                                            first.tafs)]
+    for weight, other in zip(weights[1:], runs[1:]):
         for total, field in zip(totals, (other.heatmaps, other.pafs, other.tafs)):
             field = field[:, :other.valid[0], :other.valid[1]]
-            total += field if field.shape[1:] == (rows, columns) else \
-                resize_channels(field, (rows, columns))
-    return Fields(*(total / len(runs) for total in totals), grid_to_source=first.grid_to_source,
-                  valid=first.valid)
+            total += weight * (field if field.shape[1:] == (rows, columns) else
+                               resize_channels(field, (rows, columns)))
+    return Fields(*(total.astype(np.float32) for total in totals),
+                  grid_to_source=first.grid_to_source, valid=first.valid)
 
 
 def resized_state(card, state, grid):

@@ -12,7 +12,9 @@ differ in what they average:
   above, one below, two above, ...) while the budget pays, none mirrored; all averaged with
   the first pass (Tracker.photo_heights: the default);
 - "fitted + neighbours two rungs off + first": the same, the rungs two off the fitting height
-  bought first (a wider spread of scales, as --multi-scale's 2x apart).
+  bought first (a wider spread of scales, as --multi-scale's 2x apart);
+- "the default's passes weighted by predicted accuracy": each pass's fields weighted by the
+  mean OKS the card's curve predicts at its height for the people found.
 Ground truth: human labels, pooled OKS AP on shared/data/labelled and on the held-out split of
 train/coco (bench.labelled's detector, each image a photo).
 
@@ -43,11 +45,28 @@ def fitted(tracker, frame, with_first=False, budget_for_first=1):
     return [fitting] + (runs if with_first else [])
 
 
+def weighted(tracker, frame):
+    """The default's passes, each weighted by the mean OKS the card's curve predicts at its
+    height for the people the first pass found (equal where it found no one)."""
+    first = tracker.first_pass(frame)
+    heights = tracker.photo_heights(first, frame.shape)
+    runs = [first.fields if h == first.height else tracker.network(frame, h, fresh=True)
+            for h in heights]
+    if first.height not in heights:
+        runs, heights = runs + [first.fields], heights + [first.height]
+    sizes = first.sizes[first.sizes > 0]
+    per_height = tracker._scale_per_height(frame.shape)
+    weights = [tracker.scale.accuracy(sizes * h * per_height).mean() + 1e-3 if len(sizes)
+               else 1.0 for h in heights]
+    return average_fields(runs, weights)
+
+
 VARIANTS = {"fitted": fitted,
             "fitted + first": lambda t, f: fitted(t, f, with_first=True),
             "fitted + first, both mirrored": lambda t, f: fitted(t, f, True, budget_for_first=2),
             "fitted + its neighbours + first": None,  # Tracker._photo_fields, the default
-            "fitted + neighbours two rungs off + first": (2, -2, 1, -1, 3, -3)}
+            "fitted + neighbours two rungs off + first": (2, -2, 1, -1, 3, -3),
+            "the default's passes weighted by predicted accuracy": weighted}
 
 
 def main():
@@ -71,6 +90,7 @@ def main():
         variant = VARIANTS[name]
         pipeline.PHOTO_NEIGHBOURS = variant if isinstance(variant, tuple) else default_neighbours
         Tracker._photo_fields = default if variant is None or isinstance(variant, tuple) else \
+            variant if variant is weighted else \
             lambda self, frame, variant=variant: average_fields(variant(self, frame))
         detector = StafDetector(name, TrackOptions(provider="cpu", budget=args.budget,
                                                    detect_shots=False,

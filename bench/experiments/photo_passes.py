@@ -18,7 +18,14 @@ differ in what they average:
 Ground truth: human labels, pooled OKS AP on shared/data/labelled and on the held-out split of
 train/coco (bench.labelled's detector, each image a photo).
 
-    python -m bench.experiments.photo_passes [--budget 2] [--json F]
+    python -m bench.experiments.photo_passes [--budget 2] [--variants NAME ...] [--json F]
+
+Found (docs/photo_passes*.log and .json, 2026-12-22, a 2-core AMD EPYC), AP on labelled/ /
+held-out COCO at budget 2: fitted 33.7 / 43.0; fitted + first 33.9 / 45.8; both mirrored
+34.0 / 44.7; its neighbours + first 34.2 / 46.3 (`python -m bench adaptive_scale`'s run; 34.8
+/ 46.3 before a pass at the first pass's own height stopped being run twice); two rungs off
+34.4 / 46.2; weighted by predicted accuracy 35.7 / 45.3. The neighbours are the default: the
+one better than the others on both sets or level with the best.
 """
 
 import argparse

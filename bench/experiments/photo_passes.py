@@ -24,8 +24,9 @@ Found (docs/photo_passes*.log and .json, 2026-12-22, a 2-core AMD EPYC), AP on l
 held-out COCO at budget 2: fitted 33.7 / 43.0; fitted + first 33.9 / 45.8; both mirrored
 34.0 / 44.7; its neighbours + first 34.2 / 46.3 (`python -m bench adaptive_scale`'s run; 34.8
 / 46.3 before a pass at the first pass's own height stopped being run twice); two rungs off
-34.4 / 46.2; weighted by predicted accuracy 35.7 / 45.3. The neighbours are the default: the
-one better than the others on both sets or level with the best.
+34.4 / 46.2; weighted by predicted accuracy 35.7 / 45.3. The neighbours are the default: best
+on the held-out COCO split (161 people), within 0.2 of the other unweighted variants on
+labelled/ (57 people); the weighting won on labelled/ and lost on COCO.
 """
 
 import argparse

@@ -159,36 +159,44 @@ def link_by_overlap(boxes, previous):
     return ids
 
 
-def reference_coverage(reference, results, chosen, iou=TEACHER_IOU):
-    """Per reference track of 10 frames or more: its frames, the frames a tracked person's box
-    overlaps its box by `iou` or more, and how dark the person is (mean grey level in their
-    box, 0-255): who is missed, and whether it is the dark-clothed."""
-    from staf_export.image_labels import box_iou
+def boxes_of(people):
+    """(N, 4) keypoint boxes of FrameResult people."""
+    from staf_deploy.tracks import keypoint_boxes
 
-    tracked = {r.index: np.array([box_of(p.keypoints) for p in r.people]).reshape(-1, 4)
-               for r in results}
+    return keypoint_boxes(np.array([p.keypoints for p in people]).reshape(len(people), -1, 3))
+
+
+def reference_greys(reference, chosen, min_frames=10):
+    """Per reference track of `min_frames` or more: how dark the person is (the mean grey level
+    in their box, 0-255), to tell the dark-clothed."""
     grey = {index: cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
             for index, _, frame in kept_frames(chosen)}
-    tracks = {}
+    levels = {}
     for frame in reference:
-        for person in frame.people:
-            box = box_of(person.keypoints)
-            entry = tracks.setdefault(person.id, {"frames": 0, "matched": 0, "grey": []})
-            entry["frames"] += 1
-            entry["matched"] += bool(len(tracked[frame.index]) and
-                                     box_iou(box, tracked[frame.index]).max() >= iou)
-            image = grey[frame.index]
+        image = grey[frame.index]
+        for person, box in zip(frame.people, boxes_of(frame.people)):
             x0, x1 = np.clip(box[[0, 2]], 0, image.shape[1] - 1).astype(int)
             y0, y1 = np.clip(box[[1, 3]], 0, image.shape[0] - 1).astype(int)
-            entry["grey"].append(float(image[y0:y1 + 1, x0:x1 + 1].mean()))
-    return [{"track": track, "frames": entry["frames"], "matched": entry["matched"],
-             "grey": round(float(np.mean(entry["grey"])))}
-            for track, entry in sorted(tracks.items()) if entry["frames"] >= 10]
+            levels.setdefault(person.id, []).append(float(image[y0:y1 + 1, x0:x1 + 1].mean()))
+    return {track: round(float(np.mean(values))) for track, values in sorted(levels.items())
+            if len(values) >= min_frames}
 
 
-def box_of(keypoints):
-    found = keypoints[keypoints[:, 2] > 0, :2]
-    return np.r_[found.min(axis=0), found.max(axis=0)]
+def reference_coverage(reference, results, greys, iou=TEACHER_IOU):
+    """Per reference track in `greys` (reference_greys): its frames, and the frames a tracked
+    person's box overlaps its box by `iou` or more: who is missed."""
+    from staf_export.image_labels import box_iou
+
+    tracked = {r.index: boxes_of(r.people) for r in results}
+    counts = {track: [0, 0] for track in greys}
+    for frame in reference:
+        for person, box in zip(frame.people, boxes_of(frame.people)):
+            if person.id in counts:
+                counts[person.id][0] += 1
+                counts[person.id][1] += bool(len(tracked[frame.index]) and
+                                             box_iou(box, tracked[frame.index]).max() >= iou)
+    return [{"track": track, "frames": frames, "matched": matched, "grey": greys[track]}
+            for track, (frames, matched) in counts.items()]
 
 
 def track_clip(options, chosen):
@@ -211,11 +219,12 @@ def video(max_frames):
     for chosen in CLIPS:
         chosen = replace(chosen, frames=min(chosen.frames, max_frames or chosen.frames))
         reference = teacher_tracks(chosen)
+        greys = reference_greys(reference, chosen)
         info = open_video(chosen.path).info()
         for name, options in configurations:
             results, seconds, tracker = track_clip(options, chosen)
             figures = score(reference, results, info, tracker.card)
-            coverage = reference_coverage(reference, results, chosen)
+            coverage = reference_coverage(reference, results, greys)
             lengths = sorted(np.bincount([p.id for r in results for p in r.people]), reverse=True)
             rows.append({"clip": chosen.name, "first": chosen.first, "frames": len(results),
                          "configuration": name, "ap": figures["ap"], "mota": figures["mota"],

@@ -119,7 +119,8 @@ def person_points(model, heights, sets, shares):
             sizes = person_sizes(truth, limbs, shares)
             areas = np.array([a["area"] for a in people])
             for height in heights:
-                scale = network_input_size(*frame.shape[:2], height, 8)[0]
+                stride = trackers[height].card.stride
+                scale = network_input_size(*frame.shape[:2], height, stride)[0]
                 detections = trackers[height].track_frame(frame).detections
                 guesses = to_coco17(detections.keypoints, slots)
                 for truth_person, size, area in zip(truth, sizes, areas):

@@ -217,12 +217,6 @@ def _check_scale(scale, keypoints, stride):
     _expect(isinstance(shares, list) and len(shares) == len(limbs) and all(
         isinstance(v, (int, float)) and v > 0 for v in shares),
         "'scale.limb_per_height' must be a positive number per size limb")
-    band, best = scale.get("person_height_band"), scale.get("best_person_height")
-    _expect(isinstance(band, list) and len(band) == 2 and all(
-        isinstance(v, (int, float)) and v > 0 for v in band) and band[0] < band[1],
-        "'scale.person_height_band' must be [smallest, largest] network pixels")
-    _expect(isinstance(best, (int, float)) and band[0] <= best <= band[1],
-            "'scale.best_person_height' must lie in the band")
     curve = scale.get("accuracy_by_size")
     _expect(isinstance(curve, list) and len(curve) >= 2 and all(
         isinstance(point, list) and len(point) == 2 and all(isinstance(v, (int, float))

@@ -27,11 +27,11 @@ CHEAPER_WITHIN = 0.01
 
 @dataclass(frozen=True)
 class ScaleCard:
-    """A model card's `scale` entry: where the network is good, and the heights it may run at."""
+    """What the runtime reads of a model card's `scale` entry: the accuracy-by-size curve, how
+    a size is estimated, the heights it may run at. (The entry's band and best size are there
+    for people: the runtime chooses by the curve.)"""
     size_limbs: np.ndarray  # (L, 2) keypoint numbers of the limbs a size is estimated from
     limb_per_height: np.ndarray  # (L,) each limb's median length over a standing height
-    band: tuple  # (smallest, largest) person size in network pixels it handles best
-    best: float  # the size where it does best
     heights: tuple  # the ladder of input heights, ascending
     # The measured curve: mean OKS of a person against their size in network pixels.
     curve_sizes: np.ndarray
@@ -43,8 +43,6 @@ class ScaleCard:
         return cls(size_limbs=np.array([[index[a], index[b]] for a, b in scale["size_limbs"]],
                                        np.int64).reshape(-1, 2),
                    limb_per_height=np.asarray(scale["limb_per_height"], np.float64),
-                   band=tuple(float(v) for v in scale["person_height_band"]),
-                   best=float(scale["best_person_height"]),
                    heights=tuple(sorted(scale["heights"])),
                    curve_sizes=np.array([size for size, _ in scale["accuracy_by_size"]], float),
                    curve_accuracy=np.array([oks for _, oks in scale["accuracy_by_size"]], float))

@@ -144,7 +144,6 @@ class NetworkStep:
         self.device = "cuda" if self.engine.provider == "cuda" else "cpu"
         self.stride = self.card.stride
         self.height = height or self.card.default_height
-        self.multi_scale = multi_scale
         # Each run is (share of the height, mirrored); with flip, every height also runs on the
         # mirror image.
         self.runs = [(share, mirrored) for share in ((2, 1, 0.5) if multi_scale else (1,))

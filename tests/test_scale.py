@@ -4,7 +4,6 @@ photos' two passes, and the card's `scale` entry."""
 
 import json
 import re
-from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -22,8 +21,7 @@ from staf_models import DEFAULT_MODEL, MODELS_DIR
 
 LADDER = (152, 192, 232, 296, 368, 464, 576, 720, 896)
 CARD = ScaleCard(size_limbs=np.array([[0, 1], [1, 2], [2, 3]]),
-                 limb_per_height=np.array([0.25, 0.5, 0.25]), band=(128.0, 362.0), best=215.0,
-                 heights=LADDER, curve_sizes=np.array([32.0, 64, 128, 215, 362, 724]),
+                 limb_per_height=np.array([0.25, 0.5, 0.25]), heights=LADDER, curve_sizes=np.array([32.0, 64, 128, 215, 362, 724]),
                  curve_accuracy=np.array([0.0, 0.3, 0.6, 0.72, 0.62, 0.3]))
 
 
@@ -139,8 +137,9 @@ def test_the_shipped_cards_carry_a_scale_that_parses():
     for path in sorted(MODELS_DIR.glob("*.onnx")):
         card = read_model_card(path)
         assert isinstance(card, ModelCard) and card.scale is not None, path
-        low, high = card.scale.band
-        assert low < card.scale.best < high
+        low, high = card.raw["scale"]["person_height_band"]
+        assert low < card.raw["scale"]["best_person_height"] < high
+        assert card.scale.curve_sizes[np.argmax(card.scale.curve_accuracy)] > low
         assert card.default_height in card.scale.heights
         assert len(card.scale.size_limbs) == len(card.scale.limb_per_height)
 
@@ -148,8 +147,6 @@ def test_the_shipped_cards_carry_a_scale_that_parses():
 @pytest.mark.parametrize("change, problem", [
     (lambda s: s.update(size_limbs=[["nose", "tail"]]), "pairs of the skeleton's keypoint"),
     (lambda s: s.update(limb_per_height=[0.1]), "a positive number per size limb"),
-    (lambda s: s.update(person_height_band=[300, 100]), "[smallest, largest]"),
-    (lambda s: s.update(best_person_height=5), "must lie in the band"),
     (lambda s: s.update(heights=[100]), "multiples of the stride"),
     (lambda s: s.update(accuracy_by_size=[[64, 0.5], [32, 0.6]]), "[size, mean OKS] points"),
 ])
@@ -238,8 +235,9 @@ def test_a_photos_passes_spend_the_budget_around_the_fitting_height():
     nobody = tracker.first_pass(np.zeros((480, 640, 3), np.uint8))
     assert nobody.sizes.shape == (0,)
     assert tracker.photo_heights(nobody, (480, 640, 3))[0] == 464  # the largest it can pay for
-    assert replace(tracker.options, budget=0.2) and Tracker(TrackOptions(
-        provider="cpu", stills=True, budget=0.2)).photo_heights(first, (512, 512, 3)) == []
+    # A budget that pays for the first pass alone: nothing more runs.
+    assert Tracker(TrackOptions(provider="cpu", stills=True, budget=0.3)).photo_heights(
+        first, (512, 512, 3)) == []
 
 
 def test_averaged_fields_lie_on_the_first_runs_grid():
@@ -254,6 +252,6 @@ def test_averaged_fields_lie_on_the_first_runs_grid():
 
 
 def test_the_budget_must_be_positive():
-    with pytest.raises(ValueError, match="budget"):
-        TrackOptions(budget=0)
-    assert replace(TrackOptions(), budget=3).budget == 3
+    for budget in (0, -1.0):
+        with pytest.raises(ValueError, match="budget"):
+            TrackOptions(budget=budget)

@@ -37,6 +37,9 @@ class Fields:
     tafs: np.ndarray  # (2 * links, h, w)
     grid_to_source: float  # source pixels per grid cell
     valid: tuple | None = None  # (rows, columns) of the grid that the frame covers (not padding)
+    # Where the grid's first cell starts in the source frame (x, y): not (0, 0) for a chip, a
+    # network pass over a part of the frame.
+    origin: tuple = (0, 0)
 
     def to_source(self, keypoints, frame_shape):
         """Grid [x, y, c] -> pixels of the source frame (of `frame_shape`); a cell's centre is
@@ -44,7 +47,7 @@ class Fields:
         the frame's edge: they are clipped to it."""
         out = keypoints.copy()
         found = out[..., 2] > 0
-        out[..., :2] = (out[..., :2] + 0.5) * self.grid_to_source - 0.5
+        out[..., :2] = (out[..., :2] + 0.5) * self.grid_to_source - 0.5 + np.asarray(self.origin)
         out[~found] = 0
         np.clip(out[..., 0], 0, frame_shape[1] - 1, out=out[..., 0])
         np.clip(out[..., 1], 0, frame_shape[0] - 1, out=out[..., 1])
@@ -306,26 +309,61 @@ def zero_state(card, grid):
             for spec in card.state]
 
 
-def average_fields(runs, weights=None):
-    """The mean of several runs' Fields of one frame (weighted by `weights`, where given), on
-    the first run's grid: each cut to the part the frame covers, then resized bilinearly to
-    the first's (a mirrored run's fields are on its own height's grid already). One run's
-    Fields come back as they are."""
+def average_fields(runs, weights=None, grid=None):
+    """The mean of several runs' Fields of one frame (weighted by `weights`, where given) on
+    `grid` (source pixels per cell, (rows, columns)), by default the first run's valid part.
+    Each run's valid part is resampled bilinearly onto the grid where it lies in the frame
+    (runs over chips, parts of the frame, are averaged only where they lie); where the runs
+    cover a cell unequally, each counts by its share of it. One run, on its own grid already,
+    comes back as it is."""
     first = runs[0]
-    if len(runs) == 1:
+    grid_to_source, (rows, columns) = grid or (first.grid_to_source, first.valid)
+    if len(runs) == 1 and _on_grid(first, grid_to_source, (rows, columns)):
         return first
     weights = np.ones(len(runs)) if weights is None else np.asarray(weights, np.float64)
-    weights = weights / weights.sum()
-    rows, columns = first.valid
-    totals = [weights[0] * f[:, :rows, :columns] for f in (first.heatmaps, first.pafs,
-                                                            first.tafs)]
-    for weight, other in zip(weights[1:], runs[1:]):
-        for total, field in zip(totals, (other.heatmaps, other.pafs, other.tafs)):
-            field = field[:, :other.valid[0], :other.valid[1]]
-            total += weight * (field if field.shape[1:] == (rows, columns) else
-                               resize_channels(field, (rows, columns)))
-    return Fields(*(total.astype(np.float32) for total in totals),
-                  grid_to_source=first.grid_to_source, valid=first.valid)
+    totals = [np.zeros((len(f), rows, columns), np.float32)
+              for f in (first.heatmaps, first.pafs, first.tafs)]
+    coverage = np.zeros((rows, columns), np.float32)
+    for weight, run in zip(weights, runs):
+        fields = [f[:, :run.valid[0], :run.valid[1]] for f in (run.heatmaps, run.pafs, run.tafs)]
+        covered = np.ones(run.valid, np.float32)
+        if not _on_grid(run, grid_to_source, (rows, columns)):
+            to_run = _grid_to_run(run, grid_to_source)
+            fields = [warp_channels(f, to_run, (rows, columns)) for f in fields]
+            covered = warp_channels(covered[None], to_run, (rows, columns))[0]
+        for total, field in zip(totals, fields):
+            total += np.float32(weight) * field
+        coverage += np.float32(weight) * covered
+    share = 1.0 / np.maximum(coverage, np.float32(1e-6))
+    return Fields(*(total * share for total in totals), grid_to_source=grid_to_source,
+                  valid=(rows, columns))
+
+
+def frame_grid(frame_shape, height, stride):
+    """(source pixels per cell, (rows, columns)) of a whole frame's fields at input `height`."""
+    scale, (h, w), _ = network_input_size(*frame_shape[:2], height, stride)
+    return stride / scale, (-(-h // stride), -(-w // stride))
+
+
+def _on_grid(run, grid_to_source, size):
+    return run.grid_to_source == grid_to_source and tuple(run.origin) == (0, 0) and \
+        tuple(run.valid) == tuple(size)
+
+
+def _grid_to_run(run, grid_to_source):
+    """The affine map (2, 3) from a cell of the frame's grid (grid_to_source) to the run's
+    cell at the same source pixel: both map cell c to source (c + 0.5) * g - 0.5 + origin."""
+    ratio = grid_to_source / run.grid_to_source
+    shift = 0.5 * ratio - 0.5 - np.asarray(run.origin, np.float64) / run.grid_to_source
+    return np.array([[ratio, 0.0, shift[0]], [0.0, ratio, shift[1]]], np.float32)
+
+
+def warp_channels(field, to_source, size):
+    """(C, h, w) -> (C, size[0], size[1]): cell (i, j) takes `field` bilinearly at the cell that
+    the (2, 3) affine map `to_source` gives for (x=j, y=i); 0 outside it."""
+    return _per_channel(field, lambda image: cv2.warpAffine(
+        image, to_source, (size[1], size[0]), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_CONSTANT, borderValue=0))
 
 
 def resized_state(card, state, grid):
@@ -344,8 +382,14 @@ def resized_state(card, state, grid):
 
 def resize_channels(field, size):
     """(C, h, w) -> (C, size[0], size[1]), bilinear."""
+    return _per_channel(field, lambda image: cv2.resize(image, (size[1], size[0]),
+                                                        interpolation=cv2.INTER_LINEAR))
+
+
+def _per_channel(field, operation):
+    """An OpenCV image operation on every channel of (C, h, w), 256 channels at a time (its
+    limit is 512)."""
     channels_last = np.ascontiguousarray(field.transpose(1, 2, 0))
-    resized = [cv2.resize(channels_last[..., i:i + 256], (size[1], size[0]),
-                          interpolation=cv2.INTER_LINEAR) for i in range(0, field.shape[0], 256)]
-    resized = [r[..., None] if r.ndim == 2 else r for r in resized]
-    return np.concatenate(resized, axis=2).transpose(2, 0, 1)
+    done = [operation(channels_last[..., i:i + 256]) for i in range(0, field.shape[0], 256)]
+    done = [d[..., None] if d.ndim == 2 else d for d in done]
+    return np.concatenate(done, axis=2).transpose(2, 0, 1)

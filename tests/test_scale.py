@@ -1,6 +1,6 @@
 """The adaptive input scale (staf_deploy.scale): sizes, the height ladder, its hysteresis and
 budget, the discovery pass, the state and the tracklets carried across a change of height,
-photos' two passes, and the card's `scale` entry."""
+photos' passes and chips, and the card's `scale` entry."""
 
 import json
 import re
@@ -11,8 +11,8 @@ import pytest
 
 from conftest import SAMPLE, SHARED_DATA
 from staf_deploy.card import CardError, ModelCard, parse_card
-from staf_deploy.pipeline import TrackOptions, Tracker, covered
-from staf_deploy.step import average_fields
+from staf_deploy.pipeline import TrackOptions, Tracker, chip_share, covered, people_chip
+from staf_deploy.step import Fields, average_fields, frame_grid
 from staf_deploy.scale import HeightChooser, PassLog, ScaleCard, cost, fitting_height, \
     person_sizes
 from staf_deploy.step import NetworkStep, read_model_card
@@ -249,6 +249,114 @@ def test_averaged_fields_lie_on_the_first_runs_grid():
     assert np.allclose(average_fields([fine, fine]).pafs,
                        fine.pafs[:, :fine.valid[0], :fine.valid[1]])
     assert average_fields([fine]) is fine
+
+
+
+def linear_fields(slope, grid_to_source, origin, rows, columns, padding=2):
+    """Fields whose every channel is slope . (source x, source y, 1) at each cell's centre,
+    with `padding` cells of nonsense past the valid part, as a network's padding has."""
+    y, x = np.mgrid[:rows + padding, :columns + padding].astype(np.float64)
+    source_x = (x + 0.5) * grid_to_source - 0.5 + origin[0]
+    source_y = (y + 0.5) * grid_to_source - 0.5 + origin[1]
+    channel = slope[0] * source_x + slope[1] * source_y + slope[2]
+    channel[rows:], channel[:, columns:] = 1e6, 1e6
+    field = np.repeat(channel[None].astype(np.float32), 3, axis=0)
+    return Fields(field, field.copy(), field.copy(), grid_to_source=grid_to_source,
+                  valid=(rows, columns), origin=origin)
+
+
+def slow_mean_on_grid(runs, slopes, grid_to_source, size):
+    """Each cell of the grid: the mean over the runs that cover its source point of each run's
+    own linear function there (a run covers the source points between its first and last
+    valid cells' centres)."""
+    out = np.zeros(size)
+    for i in range(size[0]):
+        for j in range(size[1]):
+            point = ((j + 0.5) * grid_to_source - 0.5, (i + 0.5) * grid_to_source - 0.5)
+            values = []
+            for run, slope in zip(runs, slopes):
+                low = [0.5 * run.grid_to_source - 0.5 + o for o in run.origin]
+                high = [(n - 0.5) * run.grid_to_source - 0.5 + o
+                        for n, o in zip((run.valid[1], run.valid[0]), run.origin)]
+                if all(lo <= p <= hi for p, lo, hi in zip(point, low, high)):
+                    values.append(slope[0] * point[0] + slope[1] * point[1] + slope[2])
+            out[i, j] = np.mean(values)
+    return out
+
+
+def test_runs_and_chips_are_averaged_where_they_lie_on_the_frames_grid():
+    # Bilinear resampling of a linear function is exact, so the average is the slow one's.
+    frame = linear_fields((0.5, -0.25, 3.0), 8.0, (0, 0), 12, 16)  # 128 x 96 at 8 px a cell
+    finer = linear_fields((0.5, -0.25, 3.0), 3.0, (0, 0), 32, 43)
+    chip = linear_fields((-1.0, 2.0, 0.0), 4.0, (40, 24), 8, 10)  # x 40-80, y 24-56
+    grid = (8.0, (12, 16))
+    mean = average_fields([chip, frame, finer], grid=grid)
+    slow = slow_mean_on_grid([chip, frame, finer], [(-1.0, 2.0, 0.0), (0.5, -0.25, 3.0),
+                                                    (0.5, -0.25, 3.0)], *grid)
+    assert mean.heatmaps.shape[1:] == (12, 16) and mean.grid_to_source == 8.0
+    assert mean.origin == (0, 0)
+    # Cells next to a run's edge are part-covered by it; away from the edges, the exact mean.
+    inside = np.zeros((12, 16), bool)
+    inside[1:-1, 1:-1] = True
+    inside[2:8, 4:11] = False
+    inside[3:7, 5:10] = True
+    assert np.allclose(mean.heatmaps[1][inside], slow[inside], atol=1e-3)
+    assert np.allclose(mean.tafs[0][inside], slow[inside], atol=1e-3)
+    # Outside the chip, the whole-frame runs alone: no nonsense from any padding.
+    assert np.abs(mean.pafs).max() < 1e3
+    assert np.allclose(mean.heatmaps[0][0, :], slow[0, :], atol=1e-3)
+
+
+def test_a_chips_keypoints_map_to_the_frame_through_its_origin():
+    chip = Fields(np.zeros((1, 4, 4)), np.zeros((2, 4, 4)), np.zeros((2, 4, 4)),
+                  grid_to_source=8.0, valid=(4, 4), origin=(100, 50))
+    keypoints = np.array([[[1.0, 2.0, 0.9], [0.0, 0.0, 0.0]]], np.float32)
+    source = chip.to_source(keypoints, (480, 640, 3))
+    assert np.allclose(source[0, 0], [100 + 1.5 * 8 - 0.5, 50 + 2.5 * 8 - 0.5, 0.9])
+    assert np.allclose(source[0, 1], 0)
+
+
+def test_the_chip_is_the_box_around_the_people_grown_and_clipped():
+    people = np.zeros((2, 3, 3), np.float32)
+    people[0] = [[100, 200, 1], [150, 260, 1], [0, 0, 0]]  # an unfound keypoint is left out
+    people[1] = [[300, 210, 1], [310, 300, 1], [320, 305, 0.5]]
+    # The box 100-320 x 200-305; grown by 0.3 of its longer side (220): 66 px.
+    assert people_chip(people, (480, 640, 3)) == (34, 134, 387, 372)
+    assert people_chip(people, (320, 640, 3))[3] == 320  # clipped to the frame
+    assert people_chip(np.zeros((0, 3, 3)), (480, 640, 3)) == (0, 0, 640, 480)
+    assert chip_share((0, 0, 320, 240), (480, 640, 3)) == 0.25
+
+
+def test_a_photos_later_passes_run_on_the_chip_around_its_people_within_the_budget():
+    frame = np.full((720, 1280, 3), 90, np.uint8)  # a person in a sixth of a grey frame
+    frame[200:456, 700:956] = cv2.resize(cv2.imread(str(SHARED_DATA / "astronaut.png")),
+                                         (256, 256))
+    tracker = Tracker(TrackOptions(provider="cpu", stills=True, budget=2.0))
+    first = tracker.first_pass(frame)
+    chip = people_chip(first.keypoints, frame.shape)
+    share = chip_share(chip, frame.shape)
+    assert 0.1 < share < 0.9
+    tracker.passes = PassLog(368)
+    result = tracker.track_frame(frame)
+    chips = [name for name in tracker.passes.counts if name.endswith("chip")]
+    heights = tracker.photo_heights(first, frame.shape, share)
+    assert chips and len(chips) == len([h for h in heights if h != first.height])
+    assert tracker.passes.pixels == pytest.approx(
+        cost(first.height, 368) + share * sum(cost(h, 368) for h in heights
+                                              if h != first.height))
+    assert tracker.passes.pixels <= 2.0
+    # The budget on a chip buys more than on the whole frame.
+    whole = tracker.photo_heights(first, frame.shape)
+    assert sum(cost(h, 368) for h in heights) > sum(cost(h, 368) for h in whole)
+    # The people come out in the frame's pixels, inside the chip.
+    assert result.people
+    x0, y0, x1, y1 = chip
+    for person in result.people:
+        found = person.keypoints[person.keypoints[:, 2] > 0]
+        assert (found[:, 0] >= x0).all() and (found[:, 0] < x1).all()
+        assert (found[:, 1] >= y0).all() and (found[:, 1] < y1).all()
+    assert frame_grid(frame.shape, heights[0], 8)[0] == pytest.approx(
+        frame.shape[0] / heights[0] * 8, rel=0.02)
 
 
 def test_the_budget_must_be_positive():

@@ -1,5 +1,6 @@
 """How a photo's passes are combined: pick the pass that fits the people, or average its fields
-with the cheap first pass's (and mirror images'), each within the same budget of network pixels.
+with the cheap first pass's (and mirror images'), on the whole photo or on a chip around the
+people, each within the same budget of network pixels.
 
 Every variant runs the same first pass at 192 (Tracker.first_pass) and chooses the fitting
 height from the model card's accuracy-by-size curve among the heights its budget leaves; they
@@ -8,31 +9,40 @@ differ in what they average:
 - "fitted + first": that, averaged with the first pass's fields (already paid for);
 - "fitted + first, both mirrored": the first pass mirrored too (0.27x more), the fitting height
   from what is left, mirrored where that pays; all averaged;
-- "fitted + its neighbours + first": the fitting pass, then the ladder's rungs next to it (one
-  above, one below, two above, ...) while the budget pays, none mirrored; all averaged with
-  the first pass (Tracker.photo_heights: the default);
-- "fitted + neighbours two rungs off + first": the same, the rungs two off the fitting height
-  bought first (a wider spread of scales, as --multi-scale's 2x apart);
-- "the default's passes weighted by predicted accuracy": each pass's fields weighted by the
-  mean OKS the card's curve predicts at its height for the people found.
+- "fitted + its neighbours + first, on the whole photo": the fitting pass, then the ladder's
+  rungs next to it (one above, one below, two above, ...) while the budget pays, none
+  mirrored; all averaged with the first pass;
+- "fitted + neighbours two rungs off + first, on the whole photo": the same, the rungs two off
+  the fitting height bought first (a wider spread of scales, as --multi-scale's 2x apart);
+- "the whole photo's passes weighted by predicted accuracy": each pass's fields weighted by the
+  mean OKS the card's curve predicts at its height for the people found;
+- "fitted + its neighbours + first, on the chip around the people" (the default,
+  Tracker._photo_fields): the passes after the first run only on the box around the people it
+  found, grown by 0.3 of its longer side (pipeline.people_chip), so that the budget buys more
+  of them; their fields are averaged with the first pass's where they lie;
+- the same with the box grown by 0.15 and by 0.5.
 Ground truth: human labels, pooled OKS AP on shared/data/labelled and on the held-out split of
 train/coco (bench.labelled's detector, each image a photo).
 
     python -m bench.experiments.photo_passes [--budget 2] [--variants NAME ...] [--json F]
 
-Found (docs/photo_passes*.log and .json, 2026-12-22, a 2-core AMD EPYC), AP on labelled/ /
-held-out COCO at budget 2: fitted 33.7 / 43.0; fitted + first 33.9 / 45.8; both mirrored
-34.0 / 44.7; its neighbours + first 34.2 / 46.3 (`python -m bench adaptive_scale`'s run; 34.8
-/ 46.3 before a pass at the first pass's own height stopped being run twice); two rungs off
-34.4 / 46.2; weighted by predicted accuracy 35.7 / 45.3. The neighbours are the default: best
-on the held-out COCO split (161 people), within 0.2 of the other unweighted variants on
-labelled/ (57 people); the weighting won on labelled/ and lost on COCO.
+Found (docs/photo_passes.log and .json, 2026-12-22, a 2-core AMD EPYC), AP on labelled/ /
+held-out COCO at budget 2: fitted 33.7 / 43.0; fitted + first 34.1 / 46.5; both mirrored
+34.1 / 44.9; its neighbours + first on the whole photo 34.4 / 47.0; two rungs off 34.6 / 46.9;
+weighted by predicted accuracy 35.9 / 46.2; on the chip around the people 36.0 / 46.7 (grown
+by 0.15: 35.3 / 46.5; by 0.5: 33.4 / 48.5). The chip is the default: 1.6 AP more on labelled/
+(57 people) and 0.3 less on the held-out COCO split (161 people) than the same passes on the
+whole photo; the margins move the two sets in opposite directions by more than that, so the
+first choice, 0.3, stays. (Earlier runs, docs/photo_passes_*.log, averaged passes by resizing
+each to the first's grid, not by where they lie: 0.2-0.7 AP lower.)
 """
 
 import argparse
 import json
 
 from bench.common import DATA
+from staf_deploy import pipeline
+from staf_deploy.pipeline import Tracker
 from staf_deploy.scale import cost, fitting_height
 from staf_deploy.step import average_fields
 
@@ -54,7 +64,7 @@ def fitted(tracker, frame, with_first=False, budget_for_first=1):
 
 
 def weighted(tracker, frame):
-    """The default's passes, each weighted by the mean OKS the card's curve predicts at its
+    """The passes on the whole photo, each weighted by the mean OKS the card's curve predicts at its
     height for the people the first pass found (equal where it found no one)."""
     first = tracker.first_pass(frame)
     heights = tracker.photo_heights(first, frame.shape)
@@ -69,12 +79,38 @@ def weighted(tracker, frame):
     return average_fields(runs, weights)
 
 
-VARIANTS = {"fitted": fitted,
-            "fitted + first": lambda t, f: fitted(t, f, with_first=True),
-            "fitted + first, both mirrored": lambda t, f: fitted(t, f, True, budget_for_first=2),
-            "fitted + its neighbours + first": None,  # Tracker._photo_fields, the default
-            "fitted + neighbours two rungs off + first": (2, -2, 1, -1, 3, -3),
-            "the default's passes weighted by predicted accuracy": weighted}
+def with_globals(**values):
+    """The default (Tracker._photo_fields) with some of staf_deploy.pipeline's names set."""
+    def variant(tracker, frame):
+        saved = {name: getattr(pipeline, name) for name in values}
+        vars(pipeline).update(values)
+        try:
+            return DEFAULT(tracker, frame)
+        finally:
+            vars(pipeline).update(saved)
+    return variant
+
+
+def averaged(runs_of):
+    return lambda tracker, frame: average_fields(runs_of(tracker, frame))
+
+
+DEFAULT, CHIP = Tracker._photo_fields, pipeline.people_chip
+VARIANTS = {"fitted": averaged(fitted),
+            "fitted + first": averaged(lambda t, f: fitted(t, f, with_first=True)),
+            "fitted + first, both mirrored": averaged(
+                lambda t, f: fitted(t, f, True, budget_for_first=2)),
+            "fitted + its neighbours + first, on the whole photo": with_globals(
+                people_chip=lambda keypoints, shape: (0, 0, shape[1], shape[0])),
+            "fitted + neighbours two rungs off + first, on the whole photo": with_globals(
+                PHOTO_NEIGHBOURS=(2, -2, 1, -1, 3, -3),
+                people_chip=lambda keypoints, shape: (0, 0, shape[1], shape[0])),
+            "the whole photo's passes weighted by predicted accuracy": weighted,
+            "fitted + its neighbours + first, on the chip around the people": DEFAULT,
+            "the same, the chip grown by 0.15": with_globals(
+                people_chip=lambda keypoints, shape: CHIP(keypoints, shape, margin=0.15)),
+            "the same, the chip grown by 0.5": with_globals(
+                people_chip=lambda keypoints, shape: CHIP(keypoints, shape, margin=0.5))}
 
 
 def main():
@@ -86,20 +122,14 @@ def main():
 
     from bench.labelled import StafDetector, load_labelled, results_of
     from staf_deploy.evaluation import coco
-    from staf_deploy import pipeline
-    from staf_deploy.pipeline import TrackOptions, Tracker
+    from staf_deploy.pipeline import TrackOptions
     from staf_export.validation import load_coco_held_out
 
     sets = {"labelled": load_labelled(),
             "coco-held-out": load_coco_held_out(DATA / "train" / "coco")}
     rows = []
-    default, default_neighbours = Tracker._photo_fields, pipeline.PHOTO_NEIGHBOURS
     for name in args.variants:
-        variant = VARIANTS[name]
-        pipeline.PHOTO_NEIGHBOURS = variant if isinstance(variant, tuple) else default_neighbours
-        Tracker._photo_fields = default if variant is None or isinstance(variant, tuple) else \
-            variant if variant is weighted else \
-            lambda self, frame, variant=variant: average_fields(variant(self, frame))
+        Tracker._photo_fields = VARIANTS[name]
         detector = StafDetector(name, TrackOptions(provider="cpu", budget=args.budget,
                                                    detect_shots=False,
                                                    reidentify_by_appearance=False))
@@ -108,9 +138,12 @@ def main():
             results, seconds = results_of(detector, labelled.images)
             figures = coco.evaluate(labelled.images, labelled.annotations, results)
             row[set_name] = {k: figures[k] for k in ("AP", "AP50", "AR")}
+            row[set_name]["ms_per_image"] = 1000 * seconds
         rows.append(row)
-        print(f"{name:<32}" + "".join(f"{s}: AP {row[s]['AP']:5.1f} AR {row[s]['AR']:5.1f}  "
-                                      for s in sets), flush=True)
+        print(f"{name}\n    " + "".join(f"{s}: AP {row[s]['AP']:5.1f} AR {row[s]['AR']:5.1f} "
+                                       f"{row[s]['ms_per_image']:4.0f} ms  " for s in sets),
+              flush=True)
+    Tracker._photo_fields = DEFAULT
     if args.json:
         with open(args.json, "w") as out:
             json.dump({"budget": args.budget, "rows": rows}, out, indent=2)

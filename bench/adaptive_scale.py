@@ -2,7 +2,8 @@
 
 Photos (human labels): pooled OKS AP on shared/data/labelled and on the held-out split of
 train/coco, each image a photo, for fixed heights, the adaptive default (--height auto at the
-default budget), and --multi-scale --flip at the old default height; ms per image.
+default budget), and --flip and --multi-scale --flip at the old default height; ms per image
+(after an untimed first photo) and its ratio to the old default's over both sets.
 
 Video: clips whose people range from small to large, tracked at the fixed old default height
 (368) and with the adaptive default. Ground truth: none is human; the reference is training's
@@ -67,6 +68,7 @@ def photo_configurations():
             for h in PHOTO_HEIGHTS]
     rows.append(("auto (the default, budget 2)", plain()))
     rows.append(("auto, budget 3", plain(budget=3.0)))
+    rows.append(("fixed 368 --flip", plain(height=368, flip=True)))
     rows.append(("fixed 368 --multi-scale --flip", plain(height=368, multi_scale=True, flip=True)))
     return rows
 
@@ -84,6 +86,7 @@ def photos():
         detector = StafDetector(name, replace(options, detect_shots=False,
                                               reidentify_by_appearance=False))
         row = {"name": name}
+        detector.detect(cv2.imread(str(sets["labelled"].images[0]["path"])))  # untimed warm-up
         for set_name, labelled in sets.items():
             results, seconds = results_of(detector, labelled.images)
             figures = coco.evaluate(labelled.images, labelled.annotations, results)
@@ -163,7 +166,8 @@ def boxes_of(people):
     """(N, 4) keypoint boxes of FrameResult people."""
     from staf_deploy.tracks import keypoint_boxes
 
-    return keypoint_boxes(np.array([p.keypoints for p in people]).reshape(len(people), -1, 3))
+    return keypoint_boxes(np.array([p.keypoints for p in people], np.float32)) if people else \
+        np.zeros((0, 4))
 
 
 def reference_greys(reference, chosen, min_frames=10):
@@ -299,6 +303,40 @@ def run(args):
     return figures
 
 
+def photo_time(row, sets):
+    """Mean ms per photo over all the sets' photos."""
+    return sum(row[name]["ms_per_image"] * s["images"] for name, s in sets.items()) / \
+        sum(s["images"] for s in sets.values())
+
+
+def plot_photos(photos, path):
+    """Each photo configuration's AP on each set against its time a photo."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows, sets = photos["rows"], photos["sets"]
+    old_default = photo_time(next(row for row in rows if "old default" in row["name"]), sets)
+    figure, axes = plt.subplots(figsize=(8, 5))
+    for set_name, marker in zip(sets, "os"):
+        axes.plot([photo_time(row, sets) / old_default for row in rows],
+                  [row[set_name]["AP"] for row in rows], marker, label=set_name)
+    for row in rows:
+        axes.annotate(row["name"].replace(" (old default)", ""),
+                      (photo_time(row, sets) / old_default,
+                       max(row[set_name]["AP"] for set_name in sets)),
+                      textcoords="offset points", xytext=(4, 4), fontsize=7)
+    axes.axvline(2.0, color="grey", linestyle=":", label="2x the old default's time")
+    axes.set(xscale="log", xlabel="time a photo against the old default (fixed 368)",
+             ylabel="OKS AP (human labels)", title="Photos: accuracy against time")
+    axes.grid(alpha=0.3)
+    axes.legend(fontsize=8)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
 def sample_rows(figures):
     return [row for row in figures["video"]["rows"]
             if row["clip"] == SAMPLE.name and "coverage" in row]
@@ -308,17 +346,21 @@ def section(figures, out):
     lines = [f"One run on {figures['machine']}.", ""]
     if "photos" in figures:
         sets = figures["photos"]["sets"]
+        old_default = next(row for row in figures["photos"]["rows"] if "old default" in row["name"])
         lines += ["**Photos.** Ground truth: human labels, pooled OKS AP (pycocotools): "
                   + ", ".join(f"{name} ({s['images']} images, {s['people']} people)"
                               for name, s in sets.items())
                   + ". Network pixels: per image, relative to one pass at 368.", "",
                   table(["configuration", *[f"{s}: AP / AP50 / AR" for s in sets],
-                         "ms per image (labelled)", "network pixels"],
+                         "ms per image (labelled)", "time a photo against the old default",
+                         "network pixels"],
                         [[row["name"], *[f"{row[s]['AP']:.1f} / {row[s]['AP50']:.1f} / "
                                          f"{row[s]['AR']:.1f}" for s in sets],
                           f"{row['labelled']['ms_per_image']:.0f}",
+                          f"{photo_time(row, sets) / photo_time(old_default, sets):.2f}x",
                           f"{row['network_pixels']:.2f}x"] for row in figures["photos"]["rows"]]),
-                  ""]
+                  "", "![photo AP against time](photo_ap_against_time.png)", ""]
+        plot_photos(figures["photos"], out / "photo_ap_against_time.png")
     if "video" in figures:
         lines += ["**Video.** Reference: the teacher cascade on every frame, linked into tracks "
                   "by box overlap (not human labels; it favours no STAF height, and it misses or "

@@ -7,7 +7,7 @@
 """
 
 import time as clock
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
@@ -29,9 +29,6 @@ MAX_AUTO_STRIDE = 4
 # A photo's passes after the fitting one: rungs of the ladder from it, in the order the budget
 # buys them.
 PHOTO_NEIGHBOURS = (1, -1, 2, -2, 3, -3)
-# A photo's passes after the first run on a chip: the box around the people it found, grown on
-# every side by this share of the box's longer side, for the network's context.
-CHIP_MARGIN = 0.3
 
 
 @dataclass(frozen=True)
@@ -270,32 +267,29 @@ class Tracker:
         return network_input_size(*frame_shape[:2], default, self.card.stride)[0] / default
 
     def _photo_fields(self, frame):
-        """A photo's fields: a cheap first pass finds the people (first_pass); the passes that
-        photo_heights chooses for them run on a chip, the part of the photo around them
-        (people_chip), and all fields are averaged on the grid of the whole photo at the
-        fitting height, the first pass's included (bench/experiments/photo_passes.py: better
-        than the same budget spent on the whole photo, or mirrored)."""
+        """A photo's fields: a cheap first pass finds the people (first_pass), then the passes
+        photo_heights chooses for them run on the whole photo, and all their fields are
+        averaged on the grid of the fitting height, the first pass's included. Without --flip
+        the first of the later passes runs on the mirror image, at no extra cost, so that the
+        average has both views (bench/experiments/photo_passes.py: better than the fitting
+        pass alone, none or other passes mirrored, or passes on a chip around the people,
+        for the same budget)."""
         first = self.first_pass(frame)
-        chip = people_chip(first.keypoints, frame.shape)
-        heights = self.photo_heights(first, frame.shape, chip_share(chip, frame.shape))
+        heights = self.photo_heights(first, frame.shape)
         if not heights:
             return first.fields
-        runs = [self._chip_pass(frame, chip, height) for height in heights
-                if height != first.height]
+        later = [height for height in heights if height != first.height]
+        runs = [self._fresh_pass(frame, height, mirrored=n == 0 and not self.options.flip)
+                for n, height in enumerate(later)]
         return average_fields(runs + [first.fields],
                               grid=frame_grid(frame.shape, heights[0], self.card.stride))
 
-    def _chip_pass(self, frame, chip, height):
-        """A fresh pass over the `chip` (x0, y0, x1, y1) of the frame, at the scale of an input
-        `height` high for the whole frame."""
-        x0, y0, x1, y1 = chip
-        scale = network_input_size(*frame.shape[:2], height, self.card.stride)[0]
-        share = chip_share(chip, frame.shape)
+    def _fresh_pass(self, frame, height, mirrored):
+        """A photo's pass at `height`: plain (mirrored too with --flip), or `mirrored` only."""
         self.passes.ran(self._run_heights(height, self.options.flip),
-                        "chip" if share < 1 else "", share)
-        fields = self.network(frame[y0:y1, x0:x1], max(1, round((y1 - y0) * scale)),
-                              fresh=True, flip=self.options.flip)
-        return replace(fields, origin=(x0, y0))
+                        "mirrored" if mirrored else "")
+        return self.network(frame, height, fresh=True, flip=self.options.flip,
+                            mirrored_only=mirrored)
 
     def first_pass(self, frame):
         """A photo's first pass, at the ladder's rung nearest half the default height."""
@@ -303,18 +297,17 @@ class Tracker:
         fields = self.network(frame, height, fresh=True, flip=self.options.flip)
         self.passes.ran(self._run_heights(height, self.options.flip), "first pass")
         poses = self.decoder(fields.heatmaps, fields.pafs)
-        keypoints = fields.to_source(poses.keypoints, frame.shape)
-        return FirstPass(fields, height, keypoints, self._sizes(keypoints))
+        return FirstPass(fields, height, self._sizes(fields.to_source(poses.keypoints,
+                                                                      frame.shape)))
 
-    def photo_heights(self, first, frame_shape, share=1.0):
+    def photo_heights(self, first, frame_shape):
         """The heights to run a photo at after its first pass, within the budget (counted in
-        plain passes: --flip and --multi-scale multiply what each runs), each pass over
-        `share` of the photo: the one that fits the people found (the largest affordable where
-        it found no one), then the ladder's rungs next to it, one above, one below, two above,
-        ..., while the budget pays. The first pass's height may be among them: its fields are
-        already there."""
+        plain passes: --flip and --multi-scale multiply what each runs): the one that fits the
+        people found (the largest affordable where it found no one), then the ladder's rungs
+        next to it, one above, one below, two above, ..., while the budget pays. The first
+        pass's height may be among them: its fields are already there."""
         default, ladder = self.card.default_height, list(self.scale.heights)
-        left = (self.options.budget - cost(first.height, default)) / share
+        left = self.options.budget - cost(first.height, default)
         affordable = [h for h in ladder if cost(h, default) <= left]
         if not affordable:
             return []
@@ -353,33 +346,11 @@ class Tracker:
 
 
 class FirstPass(NamedTuple):
-    """A photo's cheap first pass: its fields, its input height, the keypoints (source pixels)
-    and sizes of the people it found."""
+    """A photo's cheap first pass: its fields, its input height, the sizes (source pixels) of
+    the people it found."""
     fields: object
     height: int
-    keypoints: np.ndarray
     sizes: np.ndarray
-
-
-def people_chip(keypoints, frame_shape, margin=CHIP_MARGIN):
-    """The chip (x0, y0, x1, y1: source pixels, x1 and y1 past the end) around the found
-    keypoints of all (N, K, 3) poses, grown on every side by `margin` of its longer side and
-    clipped to the frame; the whole frame where there are none."""
-    height, width = frame_shape[:2]
-    found = keypoints[keypoints[..., 2] > 0][:, :2] if len(keypoints) else np.zeros((0, 2))
-    if len(found) == 0:
-        return 0, 0, width, height
-    low, high = found.min(axis=0), found.max(axis=0)
-    grow = margin * max(float((high - low).max()), 1.0)
-    x0, y0 = np.maximum(np.floor(low - grow), 0).astype(int)
-    x1, y1 = np.minimum(np.ceil(high + grow) + 1, (width, height)).astype(int)
-    return int(x0), int(y0), int(x1), int(y1)
-
-
-def chip_share(chip, frame_shape):
-    """The share of the frame's pixels that a chip covers."""
-    x0, y0, x1, y1 = chip
-    return (x1 - x0) * (y1 - y0) / (frame_shape[0] * frame_shape[1])
 
 
 def covered(poses, others, margin=0.2):

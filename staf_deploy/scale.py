@@ -12,8 +12,7 @@ best mean accuracy for all of them. Video (HeightChooser): the tracked people's 
 the next frames' height from the card's ladder, with hysteresis; a discovery pass at a finer
 height, paid for from a budget of network pixels per frame, finds people too small for the
 current height. Photos (staf_deploy.pipeline.Tracker.photo_heights): a cheap first pass, then
-the height that fits the people found and its neighbours, on a chip around them (the part of
-the photo where they are), their fields averaged.
+the height that fits the people found and its neighbours, their fields averaged.
 """
 
 from collections import Counter
@@ -164,11 +163,10 @@ class PassLog:
         self.pixels = 0.0
         self.frames = 0
 
-    def ran(self, heights, kind="", share=1.0):
-        """A pass whose runs (plain, mirrored, multi-scale) had these input heights, over
-        `share` of the frame (a chip: a part of it, at the scale of the whole at that height)."""
+    def ran(self, heights, kind=""):
+        """A pass whose runs (plain, mirrored, multi-scale) had these input heights."""
         self.counts[f"{heights[0]}{' ' + kind if kind else ''}"] += 1
-        self.pixels += share * sum(cost(h, self.default_height) for h in heights)
+        self.pixels += sum(cost(h, self.default_height) for h in heights)
 
     def mean_cost(self):
         return self.pixels / self.frames if self.frames else 0.0

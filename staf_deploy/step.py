@@ -166,15 +166,17 @@ class NetworkStep:
         base = height or self.height
         return [int(base * share) for share, mirrored in self.runs if not mirrored]
 
-    def __call__(self, frame_bgr, height=None, fresh=False, flip=None):
+    def __call__(self, frame_bgr, height=None, fresh=False, flip=None, mirrored_only=False):
         """The frame's Fields at `height` (None: the step's own). `fresh`: a pass of its own,
-        from a first frame's state, that leaves the video's state as it was. `flip` (with
-        fresh): whether to add the mirror image's runs, whatever the step's own flip."""
+        from a first frame's state, that leaves the video's state as it was. With fresh,
+        `flip`: whether to add the mirror image's runs, whatever the step's own flip;
+        `mirrored_only`: the mirror image's runs in place of the plain ones."""
         runs = [(int((height or self.height) * share), mirrored)
                 for share, mirrored in self.runs]
-        if fresh and flip is not None:
-            runs = [(h, m) for h, m in runs if not m]
-            runs += [(h, True) for h, _ in runs] if flip else []
+        if fresh and (flip is not None or mirrored_only):
+            plain = [(h, False) for h, m in runs if not m]
+            mirrored = [(h, True) for h, _ in plain]
+            runs = mirrored if mirrored_only else plain + (mirrored if flip else [])
         inputs = {}  # a height's network input, shared by its plain and its mirrored run
         for run_height, _ in runs:
             if run_height not in inputs:

@@ -1,6 +1,6 @@
 """The adaptive input scale (staf_deploy.scale): sizes, the height ladder, its hysteresis and
 budget, the discovery pass, the state and the tracklets carried across a change of height,
-photos' passes and chips, and the card's `scale` entry."""
+photos' passes and their averaged fields, and the card's `scale` entry."""
 
 import json
 import re
@@ -11,7 +11,7 @@ import pytest
 
 from conftest import SAMPLE, SHARED_DATA
 from staf_deploy.card import CardError, ModelCard, parse_card
-from staf_deploy.pipeline import TrackOptions, Tracker, chip_share, covered, people_chip
+from staf_deploy.pipeline import TrackOptions, Tracker, covered
 from staf_deploy.step import Fields, average_fields, frame_grid
 from staf_deploy.scale import HeightChooser, PassLog, ScaleCard, cost, fitting_height, \
     person_sizes
@@ -316,47 +316,39 @@ def test_a_chips_keypoints_map_to_the_frame_through_its_origin():
     assert np.allclose(source[0, 1], 0)
 
 
-def test_the_chip_is_the_box_around_the_people_grown_and_clipped():
-    people = np.zeros((2, 3, 3), np.float32)
-    people[0] = [[100, 200, 1], [150, 260, 1], [0, 0, 0]]  # an unfound keypoint is left out
-    people[1] = [[300, 210, 1], [310, 300, 1], [320, 305, 0.5]]
-    # The box 100-320 x 200-305; grown by 0.3 of its longer side (220): 66 px.
-    assert people_chip(people, (480, 640, 3)) == (34, 134, 387, 372)
-    assert people_chip(people, (320, 640, 3))[3] == 320  # clipped to the frame
-    assert people_chip(np.zeros((0, 3, 3)), (480, 640, 3)) == (0, 0, 640, 480)
-    assert chip_share((0, 0, 320, 240), (480, 640, 3)) == 0.25
+def test_a_mirrored_only_pass_is_the_mirror_images_half_of_a_flipped_one():
+    step = NetworkStep(DEFAULT_MODEL, provider="cpu")
+    frame = first_frames(1)[0]
+    plain, mirrored = step(frame, 296, fresh=True), step(frame, 296, fresh=True,
+                                                         mirrored_only=True)
+    flipped = step(frame, 296, fresh=True, flip=True)
+    assert not np.allclose(mirrored.heatmaps, plain.heatmaps, atol=1e-3)
+    for name in ("heatmaps", "pafs", "tafs"):
+        assert np.allclose(getattr(average_fields([plain, mirrored]), name),
+                           getattr(flipped, name), atol=1e-6)
 
 
-def test_a_photos_later_passes_run_on_the_chip_around_its_people_within_the_budget():
-    frame = np.full((720, 1280, 3), 90, np.uint8)  # a person in a sixth of a grey frame
-    frame[200:456, 700:956] = cv2.resize(cv2.imread(str(SHARED_DATA / "astronaut.png")),
-                                         (256, 256))
+def test_without_flip_a_photos_first_later_pass_runs_on_the_mirror_image():
+    frame = first_frames(1)[0]
+    for flip in (False, True):
+        tracker = Tracker(TrackOptions(provider="cpu", stills=True, flip=flip, budget=4.0))
+        tracker.track_frame(frame)
+        names = list(tracker.passes.counts)
+        assert len(names) >= 3 and names[0] == "192 first pass", names
+        assert names[1].endswith(" mirrored") != flip, names
+        assert not any(name.endswith(" mirrored") for name in names[2:]), names
+
+
+def test_a_photos_fields_are_averaged_on_the_whole_photos_grid_at_the_fitting_height():
+    frame = first_frames(1)[0]
     tracker = Tracker(TrackOptions(provider="cpu", stills=True, budget=2.0))
     first = tracker.first_pass(frame)
-    chip = people_chip(first.keypoints, frame.shape)
-    share = chip_share(chip, frame.shape)
-    assert 0.1 < share < 0.9
-    tracker.passes = PassLog(368)
-    result = tracker.track_frame(frame)
-    chips = [name for name in tracker.passes.counts if name.endswith("chip")]
-    heights = tracker.photo_heights(first, frame.shape, share)
-    assert chips and len(chips) == len([h for h in heights if h != first.height])
-    assert tracker.passes.pixels == pytest.approx(
-        cost(first.height, 368) + share * sum(cost(h, 368) for h in heights
-                                              if h != first.height))
-    assert tracker.passes.pixels <= 2.0
-    # The budget on a chip buys more than on the whole frame.
-    whole = tracker.photo_heights(first, frame.shape)
-    assert sum(cost(h, 368) for h in heights) > sum(cost(h, 368) for h in whole)
-    # The people come out in the frame's pixels, inside the chip.
-    assert result.people
-    x0, y0, x1, y1 = chip
-    for person in result.people:
-        found = person.keypoints[person.keypoints[:, 2] > 0]
-        assert (found[:, 0] >= x0).all() and (found[:, 0] < x1).all()
-        assert (found[:, 1] >= y0).all() and (found[:, 1] < y1).all()
-    assert frame_grid(frame.shape, heights[0], 8)[0] == pytest.approx(
-        frame.shape[0] / heights[0] * 8, rel=0.02)
+    heights = tracker.photo_heights(first, frame.shape)
+    assert heights and heights[0] != first.height  # two grids averaged
+    fields = tracker._photo_fields(frame)
+    assert (fields.grid_to_source, tuple(fields.valid)) == frame_grid(frame.shape, heights[0], 8)
+    assert fields.grid_to_source == pytest.approx(frame.shape[0] / heights[0] * 8, rel=0.02)
+    assert fields.heatmaps.shape[1:] == fields.valid
 
 
 def test_the_budget_must_be_positive():

@@ -10,41 +10,71 @@ differ in what they average:
 - "fitted + first, both mirrored": the first pass mirrored too (0.27x more), the fitting height
   from what is left, mirrored where that pays; all averaged;
 - "fitted + its neighbours + first, on the whole photo": the fitting pass, then the ladder's
-  rungs next to it (one above, one below, two above, ...) while the budget pays, none
-  mirrored; all averaged with the first pass;
-- "fitted + neighbours two rungs off + first, on the whole photo": the same, the rungs two off
-  the fitting height bought first (a wider spread of scales, as --multi-scale's 2x apart);
-- "the whole photo's passes weighted by predicted accuracy": each pass's fields weighted by the
-  mean OKS the card's curve predicts at its height for the people found;
-- "fitted + its neighbours + first, on the chip around the people" (the default,
-  Tracker._photo_fields): the passes after the first run only on the box around the people it
-  found, grown by 0.3 of its longer side (pipeline.people_chip), so that the budget buys more
-  of them; their fields are averaged with the first pass's where they lie;
-- the same with the box grown by 0.15 and by 0.5.
-Ground truth: human labels, pooled OKS AP on shared/data/labelled and on the held-out split of
-train/coco (bench.labelled's detector, each image a photo).
+  rungs next to it (one above, one below, two above, ...) while the budget pays; all averaged
+  with the first pass on the fitting height's grid;
+- "... two rungs off": the same, the rungs two off the fitting height bought first (a wider
+  spread of scales, as --multi-scale's 2x apart);
+- "... weighted by predicted accuracy": each pass's fields weighted by the mean OKS the card's
+  curve predicts at its height for the people found;
+- "the same, ... mirrored": some of those passes run on the mirror image instead (the same
+  cost; flip-test averaging's other view bought with the budget). "The fitting pass
+  mirrored" (the first pass after the first; its first neighbour where the fitting height is
+  the first pass's) is the default, Tracker._photo_fields;
+- "on the chip around the people": the passes after the first run only on the box around the
+  people the first pass found, grown by a share of its longer side, so that the budget buys
+  more of them (counted by the chip's share of the photo's pixels: AutoFocus's idea); their
+  fields are averaged with the first pass's where they lie. None mirrored.
+Ground truth: human labels, pooled OKS AP (bench.labelled's detector, each image a photo). The
+training split of train/coco (504 images, 1126 people; Model I-B ships the pretrained
+network's weights, not trained on it here, though that network may have seen its COCO
+train2017 photos) is the set to choose on: it is seven times the size of the others, on which
+trivial changes move AP by 2-3 points. shared/data/labelled and the held-out split of
+train/coco are reported beside it.
 
-    python -m bench.experiments.photo_passes [--budget 2] [--variants NAME ...] [--json F]
+    python -m bench.experiments.photo_passes [--budget 2] [--variants NAME ...] [--sets ...]
+        [--json F]
 
-Found (docs/photo_passes.log and .json, 2026-12-22, a 2-core AMD EPYC), AP on labelled/ /
-held-out COCO at budget 2: fitted 33.7 / 43.0; fitted + first 34.1 / 46.5; both mirrored
-34.1 / 44.9; its neighbours + first on the whole photo 34.4 / 47.0; two rungs off 34.6 / 46.9;
-weighted by predicted accuracy 35.9 / 46.2; on the chip around the people 36.0 / 46.7 (grown
-by 0.15: 35.3 / 46.5; by 0.5: 33.4 / 48.5). The chip is the default: 1.6 AP more on labelled/
-(57 people) and 0.3 less on the held-out COCO split (161 people) than the same passes on the
-whole photo; the margins move the two sets in opposite directions by more than that, so the
-first choice, 0.3, stays. (Earlier runs, docs/photo_passes_*.log, averaged passes by resizing
-each to the first's grid, not by where they lie: 0.2-0.7 AP lower.)
+Found (docs/photo_passes.log and .json, 2026-12-22, a 2-core AMD EPYC, budget 2), AP on the
+training split / labelled / held-out split:
+
+| variant | training | labelled | held-out |
+|---|---|---|---|
+| fixed 368 (the old default) | 43.1 | 32.4 | 43.1 |
+| fitted | 46.5 | 33.7 | 43.0 |
+| fitted + first | 47.9 | 34.1 | 46.5 |
+| fitted + first, both mirrored | 45.5 | 34.1 | 44.9 |
+| fitted + its neighbours + first, on the whole photo | 48.1 | 34.4 | 47.0 |
+| ... two rungs off | 48.0 | 34.6 | 46.9 |
+| ... weighted by predicted accuracy | 48.2 | 35.9 | 46.2 |
+| ... the neighbours mirrored | 48.5 | 35.6 | 46.1 |
+| ... every other pass mirrored | 48.4 | 35.4 | 46.7 |
+| **... the fitting pass mirrored (the default)** | **48.4** | **35.1** | **47.2** |
+| on the chip, grown by 0.15 / 0.3 / 0.5 | 45.5 / 45.7 / 46.6 | 35.3 / 36.0 / 33.4 | 46.5 / 46.7 / 48.5 |
+| fixed 368 --multi-scale --flip (about 10x the time) | 53.5 | 36.2 | 50.9 |
+
+Averaging the passes beats picking one; spending the budget on the whole photo beats spending
+it on a chip around the people (the chip's AP50 falls: the passes after the first no longer
+see the people the first pass missed, and on the training split that costs 2.4 AP). Mirroring
+one of the passes instead of a plain one is free and gains 0.3-0.4 on the training split; of
+the three ways that tie there, the fitting pass mirrored is the one that gives every photo
+both views (where only the fitting pass is affordable, mirrored neighbours never run), loses
+on neither of the other sets, and has the highest AP50 of all variants on all three (70.9,
+64.1, 68.2). The distance to --multi-scale --flip stays 5.1 AP on the
+training split (1.1 and 3.7 on the small sets).
 """
 
 import argparse
+import itertools
 import json
+from dataclasses import replace
+
+import numpy as np
 
 from bench.common import DATA
 from staf_deploy import pipeline
 from staf_deploy.pipeline import Tracker
 from staf_deploy.scale import cost, fitting_height
-from staf_deploy.step import average_fields
+from staf_deploy.step import average_fields, frame_grid, network_input_size
 
 
 def fitted(tracker, frame, with_first=False, budget_for_first=1):
@@ -79,15 +109,75 @@ def weighted(tracker, frame):
     return average_fields(runs, weights)
 
 
-def with_globals(**values):
-    """The default (Tracker._photo_fields) with some of staf_deploy.pipeline's names set."""
+def with_globals(base, **values):
+    """The variant `base` with some of staf_deploy.pipeline's names set."""
     def variant(tracker, frame):
         saved = {name: getattr(pipeline, name) for name in values}
         vars(pipeline).update(values)
         try:
-            return DEFAULT(tracker, frame)
+            return base(tracker, frame)
         finally:
             vars(pipeline).update(saved)
+    return variant
+
+
+def mirroring(which):
+    """The default with the n-th of its passes after the first pass (n = 0: the fitting pass,
+    unless that is the first pass's height) run on the mirror image where `which(n)`, plain
+    where not: the same cost, another view of the photo."""
+    def variant(tracker, frame):
+        count = itertools.count()
+        tracker._fresh_pass = lambda frame, height, mirrored: Tracker._fresh_pass(
+            tracker, frame, height, which(next(count)))
+        try:
+            return DEFAULT(tracker, frame)
+        finally:
+            del tracker._fresh_pass
+    return variant
+
+
+def people_chip(keypoints, frame_shape, margin):
+    """The chip (x0, y0, x1, y1: source pixels, x1 and y1 past the end) around the found
+    keypoints of all (N, K, 3) poses, grown on every side by `margin` of its longer side and
+    clipped to the frame; the whole frame where there are none."""
+    height, width = frame_shape[:2]
+    found = keypoints[keypoints[..., 2] > 0][:, :2] if len(keypoints) else np.zeros((0, 2))
+    if len(found) == 0:
+        return 0, 0, width, height
+    low, high = found.min(axis=0), found.max(axis=0)
+    grow = margin * max(float((high - low).max()), 1.0)
+    x0, y0 = np.maximum(np.floor(low - grow), 0).astype(int)
+    x1, y1 = np.minimum(np.ceil(high + grow) + 1, (width, height)).astype(int)
+    return int(x0), int(y0), int(x1), int(y1)
+
+
+def on_chip(margin):
+    """The default's passes after the first run only on the chip around the people the first
+    pass found (people_chip), so that the budget, counted by the chip's share of the photo's
+    pixels, buys more of them; averaged with the first pass's fields where they lie."""
+    def variant(tracker, frame):
+        first = tracker.first_pass(frame)
+        poses = tracker.decoder(first.fields.heatmaps, first.fields.pafs)
+        x0, y0, x1, y1 = people_chip(first.fields.to_source(poses.keypoints, frame.shape),
+                                     frame.shape, margin)
+        share = (x1 - x0) * (y1 - y0) / (frame.shape[0] * frame.shape[1])
+        options, spent = tracker.options, cost(first.height, tracker.card.default_height)
+        tracker.options = replace(options, budget=spent + (options.budget - spent) / share)
+        try:
+            heights = tracker.photo_heights(first, frame.shape)
+        finally:
+            tracker.options = options
+        if not heights:
+            return first.fields
+        runs = []
+        for height in heights:
+            if height != first.height:
+                scale = network_input_size(*frame.shape[:2], height, tracker.card.stride)[0]
+                fields = tracker.network(frame[y0:y1, x0:x1], max(1, round((y1 - y0) * scale)),
+                                         fresh=True, flip=False)
+                runs.append(replace(fields, origin=(x0, y0)))
+        return average_fields(runs + [first.fields],
+                              grid=frame_grid(frame.shape, heights[0], tracker.card.stride))
     return variant
 
 
@@ -95,44 +185,63 @@ def averaged(runs_of):
     return lambda tracker, frame: average_fields(runs_of(tracker, frame))
 
 
-DEFAULT, CHIP = Tracker._photo_fields, pipeline.people_chip
+DEFAULT = Tracker._photo_fields
+NONE_MIRRORED = mirroring(lambda n: False)
 VARIANTS = {"fitted": averaged(fitted),
             "fitted + first": averaged(lambda t, f: fitted(t, f, with_first=True)),
             "fitted + first, both mirrored": averaged(
                 lambda t, f: fitted(t, f, True, budget_for_first=2)),
-            "fitted + its neighbours + first, on the whole photo": with_globals(
-                people_chip=lambda keypoints, shape: (0, 0, shape[1], shape[0])),
+            "fitted + its neighbours + first, on the whole photo": NONE_MIRRORED,
             "fitted + neighbours two rungs off + first, on the whole photo": with_globals(
-                PHOTO_NEIGHBOURS=(2, -2, 1, -1, 3, -3),
-                people_chip=lambda keypoints, shape: (0, 0, shape[1], shape[0])),
+                NONE_MIRRORED, PHOTO_NEIGHBOURS=(2, -2, 1, -1, 3, -3)),
             "the whole photo's passes weighted by predicted accuracy": weighted,
-            "fitted + its neighbours + first, on the chip around the people": DEFAULT,
-            "the same, the chip grown by 0.15": with_globals(
-                people_chip=lambda keypoints, shape: CHIP(keypoints, shape, margin=0.15)),
-            "the same, the chip grown by 0.5": with_globals(
-                people_chip=lambda keypoints, shape: CHIP(keypoints, shape, margin=0.5))}
+            "the same, the neighbours mirrored": mirroring(lambda n: n > 0),
+            "the same, every other pass mirrored": mirroring(lambda n: n % 2 == 1),
+            "the same, the fitting pass mirrored": DEFAULT,
+            "on the chip around the people, grown by 0.3": on_chip(0.3),
+            "on the chip around the people, grown by 0.15": on_chip(0.15),
+            "on the chip around the people, grown by 0.5": on_chip(0.5)}
+
+
+# Fixed heights beside them, to measure against (Tracker._photo_fields does not run for these).
+REFERENCES = {"fixed 368 (the old default)": {"height": 368},
+              "fixed 368 --multi-scale --flip": {"height": 368, "multi_scale": True,
+                                                 "flip": True}}
+
+
+def load_sets(names):
+    from bench.labelled import load_labelled
+    from staf_export import validation
+
+    coco = DATA / "train" / "coco"
+    loaders = {"labelled": load_labelled,
+               "coco-held-out": lambda: validation.load_coco_held_out(coco),
+               "coco-training": lambda: validation.load_coco_training(coco)}
+    return {name: loaders[name]() for name in names}
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--budget", type=float, default=2.0)
-    parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
+    parser.add_argument("--variants", nargs="+", choices=[*VARIANTS, *REFERENCES],
+                        default=[*VARIANTS, *REFERENCES])
+    parser.add_argument("--sets", nargs="+", default=["coco-training", "labelled", "coco-held-out"],
+                        choices=["coco-training", "labelled", "coco-held-out"])
     parser.add_argument("--json", type=str)
     args = parser.parse_args()
 
-    from bench.labelled import StafDetector, load_labelled, results_of
+    from bench.labelled import StafDetector, results_of
     from staf_deploy.evaluation import coco
     from staf_deploy.pipeline import TrackOptions
-    from staf_export.validation import load_coco_held_out
 
-    sets = {"labelled": load_labelled(),
-            "coco-held-out": load_coco_held_out(DATA / "train" / "coco")}
+    sets = load_sets(args.sets)
     rows = []
     for name in args.variants:
-        Tracker._photo_fields = VARIANTS[name]
+        Tracker._photo_fields = VARIANTS.get(name, DEFAULT)
         detector = StafDetector(name, TrackOptions(provider="cpu", budget=args.budget,
                                                    detect_shots=False,
-                                                   reidentify_by_appearance=False))
+                                                   reidentify_by_appearance=False,
+                                                   **REFERENCES.get(name, {})))
         row = {"variant": name}
         for set_name, labelled in sets.items():
             results, seconds = results_of(detector, labelled.images)

@@ -55,16 +55,26 @@ def load_labelled(folder):
 
 def load_coco_held_out(folder):
     """The held-out split of train/coco/ (every eighth image by id), never trained on."""
+    return _load_coco_part(folder, held_out=True)
+
+
+def load_coco_training(folder):
+    """The training split of train/coco/: the rest."""
+    return _load_coco_part(folder, held_out=False)
+
+
+def _load_coco_part(folder, held_out):
     from staf_deploy.evaluation import coco
 
     from .image_labels import coco_split, read_coco
 
     images, _ = read_coco(folder)
-    held_out = {image["id"] for image in coco_split(images)[1]}
+    part = "coco-held-out" if held_out else "coco-training"
+    kept = {image["id"] for image in coco_split(images)[1 if held_out else 0]}
     all_images, annotations, _ = coco.read_ground_truth(Path(folder) / "person_keypoints.json")
-    return Labelled([image | {"set": "coco-held-out", "path": Path(folder) / image["file_name"]}
-                     for image in all_images if image["id"] in held_out],
-                    [a for a in annotations if a["image_id"] in held_out])
+    return Labelled([image | {"set": part, "path": Path(folder) / image["file_name"]}
+                     for image in all_images if image["id"] in kept],
+                    [a for a in annotations if a["image_id"] in kept])
 
 
 def coco_results(image_id, keypoints, scores):

@@ -309,6 +309,10 @@ def photo_time(row, sets):
         sum(s["images"] for s in sets.values())
 
 
+def old_default_row(rows):
+    return next(row for row in rows if "old default" in row["name"])
+
+
 def plot_photos(photos, path):
     """Each photo configuration's AP on each set against its time a photo."""
     import matplotlib
@@ -316,14 +320,14 @@ def plot_photos(photos, path):
     import matplotlib.pyplot as plt
 
     rows, sets = photos["rows"], photos["sets"]
-    old_default = photo_time(next(row for row in rows if "old default" in row["name"]), sets)
+    old_time = photo_time(old_default_row(rows), sets)
     figure, axes = plt.subplots(figsize=(8, 5))
     for set_name, marker in zip(sets, "os"):
-        axes.plot([photo_time(row, sets) / old_default for row in rows],
+        axes.plot([photo_time(row, sets) / old_time for row in rows],
                   [row[set_name]["AP"] for row in rows], marker, label=set_name)
     for row in rows:
         axes.annotate(row["name"].replace(" (old default)", ""),
-                      (photo_time(row, sets) / old_default,
+                      (photo_time(row, sets) / old_time,
                        max(row[set_name]["AP"] for set_name in sets)),
                       textcoords="offset points", xytext=(4, 4), fontsize=7)
     axes.axvline(2.0, color="grey", linestyle=":", label="2x the old default's time")
@@ -346,7 +350,7 @@ def section(figures, out):
     lines = [f"One run on {figures['machine']}.", ""]
     if "photos" in figures:
         sets = figures["photos"]["sets"]
-        old_default = next(row for row in figures["photos"]["rows"] if "old default" in row["name"])
+        old_time = photo_time(old_default_row(figures["photos"]["rows"]), sets)
         lines += ["**Photos.** Ground truth: human labels, pooled OKS AP (pycocotools): "
                   + ", ".join(f"{name} ({s['images']} images, {s['people']} people)"
                               for name, s in sets.items())
@@ -357,7 +361,7 @@ def section(figures, out):
                         [[row["name"], *[f"{row[s]['AP']:.1f} / {row[s]['AP50']:.1f} / "
                                          f"{row[s]['AR']:.1f}" for s in sets],
                           f"{row['labelled']['ms_per_image']:.0f}",
-                          f"{photo_time(row, sets) / photo_time(old_default, sets):.2f}x",
+                          f"{photo_time(row, sets) / old_time:.2f}x",
                           f"{row['network_pixels']:.2f}x"] for row in figures["photos"]["rows"]]),
                   "", "![photo AP against time](photo_ap_against_time.png)", ""]
         plot_photos(figures["photos"], out / "photo_ap_against_time.png")

@@ -18,7 +18,7 @@ from .interpolation import interpolated_frame
 from .poses import Decoder, DecoderOptions, Poses
 from .results import FrameResult, Person
 from .scale import HeightChooser, PassLog, cost, fitting_height, nearest, person_sizes
-from .step import NetworkStep, average_fields, frame_grid, network_input_size
+from .step import NetworkStep, average_fields, network_input_size
 from .tracks import Detections, PoseTracker, TrackerOptions, keypoint_boxes
 from .video import ASSUMED_FPS, ShotChangeDetector
 
@@ -269,20 +269,18 @@ class Tracker:
     def _photo_fields(self, frame):
         """A photo's fields: a cheap first pass finds the people (first_pass), then the passes
         photo_heights chooses for them run on the whole photo, and all their fields are
-        averaged on the grid of the fitting height, the first pass's included. Without --flip
-        the first of the later passes runs on the mirror image, at no extra cost, so that the
+        averaged on the fitting pass's grid, the first pass's included. Without --flip the
+        first of the later passes runs on the mirror image, at no extra cost, so that the
         average has both views (bench/experiments/photo_passes.py: better than the fitting
         pass alone, none or other passes mirrored, or passes on a chip around the people,
         for the same budget)."""
         first = self.first_pass(frame)
         heights = self.photo_heights(first, frame.shape)
-        if not heights:
-            return first.fields
         later = [height for height in heights if height != first.height]
-        runs = [self._fresh_pass(frame, height, mirrored=n == 0 and not self.options.flip)
-                for n, height in enumerate(later)]
-        return average_fields(runs + [first.fields],
-                              grid=frame_grid(frame.shape, heights[0], self.card.stride))
+        runs = [first.fields if height == first.height else self._fresh_pass(
+            frame, height, mirrored=height == later[0] and not self.options.flip)
+            for height in heights]
+        return average_fields(runs + ([] if first.height in heights else [first.fields]))
 
     def _fresh_pass(self, frame, height, mirrored):
         """A photo's pass at `height`: plain (mirrored too with --flip), or `mirrored` only."""

@@ -341,12 +341,6 @@ def average_fields(runs, weights=None, grid=None):
                   valid=(rows, columns))
 
 
-def frame_grid(frame_shape, height, stride):
-    """(source pixels per cell, (rows, columns)) of a whole frame's fields at input `height`."""
-    scale, (h, w), _ = network_input_size(*frame_shape[:2], height, stride)
-    return stride / scale, (-(-h // stride), -(-w // stride))
-
-
 def _on_grid(run, grid_to_source, size):
     return run.grid_to_source == grid_to_source and tuple(run.origin) == (0, 0) and \
         tuple(run.valid) == tuple(size)

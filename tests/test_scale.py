@@ -12,7 +12,7 @@ import pytest
 from conftest import SAMPLE, SHARED_DATA
 from staf_deploy.card import CardError, ModelCard, parse_card
 from staf_deploy.pipeline import TrackOptions, Tracker, covered
-from staf_deploy.step import Fields, average_fields, frame_grid
+from staf_deploy.step import Fields, average_fields
 from staf_deploy.scale import HeightChooser, PassLog, ScaleCard, cost, fitting_height, \
     person_sizes
 from staf_deploy.step import NetworkStep, read_model_card
@@ -21,7 +21,8 @@ from staf_models import DEFAULT_MODEL, MODELS_DIR
 
 LADDER = (152, 192, 232, 296, 368, 464, 576, 720, 896)
 CARD = ScaleCard(size_limbs=np.array([[0, 1], [1, 2], [2, 3]]),
-                 limb_per_height=np.array([0.25, 0.5, 0.25]), heights=LADDER, curve_sizes=np.array([32.0, 64, 128, 215, 362, 724]),
+                 limb_per_height=np.array([0.25, 0.5, 0.25]), heights=LADDER,
+                 curve_sizes=np.array([32.0, 64, 128, 215, 362, 724]),
                  curve_accuracy=np.array([0.0, 0.3, 0.6, 0.72, 0.62, 0.3]))
 
 
@@ -251,7 +252,6 @@ def test_averaged_fields_lie_on_the_first_runs_grid():
     assert average_fields([fine]) is fine
 
 
-
 def linear_fields(slope, grid_to_source, origin, rows, columns, padding=2):
     """Fields whose every channel is slope . (source x, source y, 1) at each cell's centre,
     with `padding` cells of nonsense past the valid part, as a network's padding has."""
@@ -339,16 +339,21 @@ def test_without_flip_a_photos_first_later_pass_runs_on_the_mirror_image():
         assert not any(name.endswith(" mirrored") for name in names[2:]), names
 
 
-def test_a_photos_fields_are_averaged_on_the_whole_photos_grid_at_the_fitting_height():
-    frame = first_frames(1)[0]
-    tracker = Tracker(TrackOptions(provider="cpu", stills=True, budget=2.0))
-    first = tracker.first_pass(frame)
-    heights = tracker.photo_heights(first, frame.shape)
-    assert heights and heights[0] != first.height  # two grids averaged
-    fields = tracker._photo_fields(frame)
-    assert (fields.grid_to_source, tuple(fields.valid)) == frame_grid(frame.shape, heights[0], 8)
-    assert fields.grid_to_source == pytest.approx(frame.shape[0] / heights[0] * 8, rel=0.02)
-    assert fields.heatmaps.shape[1:] == fields.valid
+def test_a_photos_fields_are_averaged_on_the_fitting_passs_grid():
+    small, large = first_frames(1)[0], cv2.imread(str(SHARED_DATA / "astronaut.png"))
+    fitting_first = []
+    for frame in (small, large):
+        tracker = Tracker(TrackOptions(provider="cpu", stills=True, budget=2.0))
+        first = tracker.first_pass(frame)
+        heights = tracker.photo_heights(first, frame.shape)
+        fitting_first.append(heights[0] == first.height)
+        fields = tracker._photo_fields(frame)
+        fitting = tracker.network(frame, heights[0], fresh=True, flip=False)
+        assert (fields.grid_to_source, tuple(fields.valid)) == \
+            (fitting.grid_to_source, tuple(fitting.valid))
+        assert fields.heatmaps.shape[1:] == fields.valid
+    # The fitting pass is a later pass for the walkers, the first pass itself for the astronaut.
+    assert fitting_first == [False, True]
 
 
 def test_the_budget_must_be_positive():

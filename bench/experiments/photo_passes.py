@@ -74,7 +74,7 @@ from bench.common import DATA
 from staf_deploy import pipeline
 from staf_deploy.pipeline import Tracker
 from staf_deploy.scale import cost, fitting_height
-from staf_deploy.step import average_fields, frame_grid, network_input_size
+from staf_deploy.step import average_fields, network_input_size
 
 
 def fitted(tracker, frame, with_first=False, budget_for_first=1):
@@ -149,6 +149,12 @@ def people_chip(keypoints, frame_shape, margin):
     x0, y0 = np.maximum(np.floor(low - grow), 0).astype(int)
     x1, y1 = np.minimum(np.ceil(high + grow) + 1, (width, height)).astype(int)
     return int(x0), int(y0), int(x1), int(y1)
+
+
+def frame_grid(frame_shape, height, stride):
+    """(source pixels per cell, (rows, columns)) of a whole frame's fields at input `height`."""
+    scale, (h, w), _ = network_input_size(*frame_shape[:2], height, stride)
+    return stride / scale, (-(-h // stride), -(-w // stride))
 
 
 def on_chip(margin):

@@ -26,7 +26,11 @@ from .video import ASSUMED_FPS, ShotChangeDetector
 # second of video, and never one over MAX_AUTO_STRIDE.
 AUTO_PROCESSED_FPS = 10.0
 MAX_AUTO_STRIDE = 4
-# A photo's passes after the fitting one: rungs of the ladder from it, in the order the budget
+# A photo's later passes are averaged with its coarse first pass: the average is best with the
+# main one this many rungs finer than the height that fits the people alone
+# (bench/experiments/photo_passes.py).
+PHOTO_RUNGS_FINER = 1
+# A photo's passes after the main one: rungs of the ladder from it, in the order the budget
 # buys them.
 PHOTO_NEIGHBOURS = (1, -1, 2, -2, 3, -3)
 
@@ -110,7 +114,8 @@ class Tracker:
         self.shot_changes = 0
         # The adaptive scale: the model card's, unless a height is fixed.
         self.scale = self.card.scale if options.height is None else None
-        self.chooser = HeightChooser(self.scale, self.card.default_height, options.budget) \
+        self.chooser = HeightChooser(self.scale, self.card.default_height, options.budget,
+                                     self.card.stride) \
             if self.scale is not None and not options.stills else None
         self.passes = PassLog(self.card.default_height)
         self._grid_to_source = None
@@ -269,9 +274,9 @@ class Tracker:
     def _photo_fields(self, frame):
         """A photo's fields: a cheap first pass finds the people (first_pass), then the passes
         photo_heights chooses for them run on the whole photo, and all their fields are
-        averaged on the fitting pass's grid, the first pass's included. Without --flip the
+        averaged on the main pass's grid, the first pass's included. Without --flip the
         first of the later passes runs on the mirror image, at no extra cost, so that the
-        average has both views (bench/experiments/photo_passes.py: better than the fitting
+        average has both views (bench/experiments/photo_passes.py: better than the main
         pass alone, none or other passes mirrored, or passes on a chip around the people,
         for the same budget)."""
         first = self.first_pass(frame)
@@ -300,17 +305,20 @@ class Tracker:
 
     def photo_heights(self, first, frame_shape):
         """The heights to run a photo at after its first pass, within the budget (counted in
-        plain passes: --flip and --multi-scale multiply what each runs): the one that fits the
-        people found (the largest affordable where it found no one), then the ladder's rungs
-        next to it, one above, one below, two above, ..., while the budget pays. The first
-        pass's height may be among them: its fields are already there."""
+        plain passes: --flip and --multi-scale multiply what each runs): the main height,
+        PHOTO_RUNGS_FINER above the one that fits the people found (the largest affordable
+        where it found no one, or where the budget stops it), then the ladder's rungs next to
+        it, one above, one below, two above, ..., while the budget pays. The first pass's
+        height may be among them: its fields are already there."""
         default, ladder = self.card.default_height, list(self.scale.heights)
         left = self.options.budget - cost(first.height, default)
         affordable = [h for h in ladder if cost(h, default) <= left]
         if not affordable:
             return []
-        height = fitting_height(first.sizes, self._scale_per_height(frame_shape), self.scale,
-                                affordable) or max(affordable)
+        fits = fitting_height(first.sizes, self._scale_per_height(frame_shape), self.scale,
+                              affordable) or max(affordable)
+        # affordable is the ladder's bottom rungs, those that cost no more than what is left.
+        height = affordable[min(affordable.index(fits) + PHOTO_RUNGS_FINER, len(affordable) - 1)]
         if height != first.height:
             left -= cost(height, default)
         chosen, rung = [height], ladder.index(height)

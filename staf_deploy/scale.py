@@ -9,10 +9,11 @@ median over the limbs (so that a sitting or half-seen person still has a size).
 
 A height is chosen for the people seen (fitting_height): the one where that curve predicts the
 best mean accuracy for all of them. Video (HeightChooser): the tracked people's sizes choose
-the next frames' height from the card's ladder, with hysteresis; a discovery pass at a finer
-height, paid for from a budget of network pixels per frame, finds people too small for the
-current height. Photos (staf_deploy.pipeline.Tracker.photo_heights): a cheap first pass, then
-the height that fits the people found and its neighbours, their fields averaged.
+the next frames' height from the card's ladder (topped by the budget's own height), with
+hysteresis; a discovery pass at a finer height, paid for from a budget of network pixels per
+frame, finds people too small for the current height. Photos (staf_deploy.pipeline.Tracker.photo_heights): a cheap first pass, then
+a rung above the height that fits the people found (the average with the coarse first pass
+wants it finer), and its neighbours, their fields averaged.
 """
 
 from collections import Counter
@@ -75,6 +76,11 @@ def cost(height, default_height):
     return (height / default_height) ** 2
 
 
+def budget_height(default_height, budget, stride):
+    """The largest input height, a multiple of `stride`, that costs no more than `budget`."""
+    return int(default_height * budget ** 0.5 // stride * stride)
+
+
 def fitting_height(sizes, frame_scale_per_height, scale_card, heights=None):
     """The height of `heights` (default: the card's ladder) at which the card's curve predicts
     the best mean accuracy for people of `sizes` (source pixels); of the heights within
@@ -93,20 +99,28 @@ def fitting_height(sizes, frame_scale_per_height, scale_card, heights=None):
 class HeightChooser:
     """The input height of each frame of a video, and when to run a discovery pass.
 
-    The main pass runs at the ladder height that fits the tracked people (fitting_height),
-    moved one rung at a time and only after `patience` frames in a row asked for the move, and
-    never above what `budget` (network pixels per frame, relative to the default height) pays
-    for. With no one tracked it runs at the default height. Whatever the main pass leaves of
-    the budget accumulates as credit; when the credit pays for it, the whole frame also runs
-    `discovery_rungs` rungs finer, for people too small to be seen at the main height.
+    The main pass runs at the height that fits the tracked people (fitting_height), moved one
+    rung at a time and only after `patience` frames in a row asked for the move. Its heights
+    are the ladder's rungs that `budget` (network pixels per frame, relative to the default
+    height) pays for, and above them the budget's own height (budget_height): the rungs are
+    1.25x apart, so the top one the budget pays for may leave a third of it unspent, and
+    spending that on every frame finds more than discovery passes do (bench
+    adaptive_scale). With no one tracked it runs at the default height. Whatever the main pass
+    leaves of the budget accumulates as credit; when the credit pays for it, the whole frame
+    also runs `discovery_rungs` rungs of the ladder finer, for people too small to be seen at
+    the main height.
     """
 
-    def __init__(self, scale_card, default_height, budget, patience=5, discovery_rungs=2):
+    def __init__(self, scale_card, default_height, budget, stride, patience=5,
+                 discovery_rungs=2):
         self.ladder, self.default_height, self.budget = list(scale_card.heights), \
             default_height, budget
         self.card, self.patience, self.discovery_rungs = scale_card, patience, discovery_rungs
         self.heights = [h for h in self.ladder if cost(h, default_height) <= budget] \
             or self.ladder[:1]
+        top = budget_height(default_height, budget, stride)
+        if top > self.heights[-1]:
+            self.heights.append(top)
         self.reset()
 
     def reset(self):
@@ -116,8 +130,9 @@ class HeightChooser:
         self.credit = self.discovery_cost()
 
     def discovery_height(self):
-        return self.ladder[min(self.ladder.index(self.height) + self.discovery_rungs,
-                               len(self.ladder) - 1)]
+        """The ladder's rung discovery_rungs above the highest one at or below the height."""
+        rung = max([n for n, h in enumerate(self.ladder) if h <= self.height], default=0)
+        return self.ladder[min(rung + self.discovery_rungs, len(self.ladder) - 1)]
 
     def discovery_cost(self):
         return cost(self.discovery_height(), self.default_height)

@@ -13,8 +13,8 @@ from conftest import SAMPLE, SHARED_DATA
 from staf_deploy.card import CardError, ModelCard, parse_card
 from staf_deploy.pipeline import TrackOptions, Tracker, covered
 from staf_deploy.step import Fields, average_fields
-from staf_deploy.scale import HeightChooser, PassLog, ScaleCard, cost, fitting_height, \
-    person_sizes
+from staf_deploy.scale import HeightChooser, PassLog, ScaleCard, budget_height, cost, \
+    fitting_height, person_sizes
 from staf_deploy.step import NetworkStep, read_model_card
 from staf_deploy.tracks import Detections, PoseTracker
 from staf_models import DEFAULT_MODEL, MODELS_DIR
@@ -68,30 +68,43 @@ def test_the_fitting_height_is_the_cheapest_of_the_best_predicted_by_the_curve()
 
 
 def test_the_height_moves_one_rung_after_patience_and_never_past_the_budget():
-    chooser = HeightChooser(CARD, 368, budget=2.0, patience=3)
+    chooser = HeightChooser(CARD, 368, 2.0, 8, patience=3)
     assert chooser.height == 368
-    assert max(chooser.heights) == 464  # 576 costs 2.45x the default's pixels
+    # 576 costs 2.45x the default's pixels; 520 is the budget's own height (1.997x).
+    assert chooser.heights[-2:] == [464, 520]
     small = np.array([60.0, 70.0])  # want the ladder's top in a 600 px frame
     heights = []
-    for _ in range(8):
+    for _ in range(9):
         chooser.next_passes()
         chooser.update(small, 1 / 600)
         heights.append(chooser.height)
-    assert heights == [368, 368, 464, 464, 464, 464, 464, 464]
+    assert heights == [368, 368, 464, 464, 464, 520, 520, 520, 520]
     for _ in range(20):  # large people: down a rung every third frame, to the ladder's foot
         chooser.update(np.array([1500.0]), 1 / 600)
     assert chooser.height == 152
 
 
+def test_the_budgets_own_height_tops_the_ladder_where_no_rung_spends_it():
+    assert budget_height(368, 2.0, 8) == 520 and cost(520, 368) <= 2.0 < cost(528, 368)
+    for budget, top in ((1.0, 368), (2.0, 520), (2.45, 576), (3.0, 632)):
+        heights = HeightChooser(CARD, 368, budget, 8).heights
+        assert heights[-1] == top and heights[:-1] == [h for h in LADDER if h < top], budget
+    # Off the ladder, discovery is two of its rungs above the one below: 720 from 520.
+    chooser = HeightChooser(CARD, 368, 2.0, 8)
+    chooser.height = 520
+    assert chooser.discovery_height() == 720
+    assert chooser.next_passes() == (520, None)  # what 520 leaves of 2.0 never pays for it
+
+
 def test_a_flapping_request_does_not_move_the_height():
-    chooser = HeightChooser(CARD, 368, budget=2.0, patience=3)
+    chooser = HeightChooser(CARD, 368, 2.0, 8, patience=3)
     for n in range(30):
         chooser.update(np.array([60.0] if n % 2 else [1500.0]), 1 / 600)
     assert chooser.height == 368
 
 
 def test_discovery_runs_two_rungs_finer_as_often_as_the_budget_pays():
-    chooser = HeightChooser(CARD, 368, budget=2.0)
+    chooser = HeightChooser(CARD, 368, 2.0, 8)
     passes = [chooser.next_passes() for _ in range(100)]
     assert passes[0] == (368, 576)  # the first frame has one
     discovered = [d for _, d in passes if d is not None]
@@ -224,11 +237,13 @@ def test_a_photo_runs_a_first_pass_then_the_height_that_fits_its_people():
         assert tracker.passes.pixels <= 2.0 + 1e-9
 
 
-def test_a_photos_passes_spend_the_budget_around_the_fitting_height():
+def test_a_photos_passes_spend_the_budget_a_rung_above_the_fitting_height():
     tracker = Tracker(TrackOptions(provider="cpu", stills=True, budget=2.0))
     first = tracker.first_pass(cv2.imread(str(SHARED_DATA / "astronaut.png")))
     heights = tracker.photo_heights(first, (512, 512, 3))
-    assert heights[0] < 368 and len(set(heights)) == len(heights)
+    fits = fitting_height(first.sizes, tracker._scale_per_height((512, 512, 3)), tracker.scale)
+    assert heights[0] == LADDER[LADDER.index(fits) + 1] < 368
+    assert len(set(heights)) == len(heights)
     assert cost(first.height, 368) + sum(cost(h, 368) for h in heights
                                          if h != first.height) <= 2.0
     ladder = list(LADDER)
@@ -339,21 +354,23 @@ def test_without_flip_a_photos_first_later_pass_runs_on_the_mirror_image():
         assert not any(name.endswith(" mirrored") for name in names[2:]), names
 
 
-def test_a_photos_fields_are_averaged_on_the_fitting_passs_grid():
+def test_a_photos_fields_are_averaged_on_the_main_passs_grid():
     small, large = first_frames(1)[0], cv2.imread(str(SHARED_DATA / "astronaut.png"))
-    fitting_first = []
-    for frame in (small, large):
+    main_is_first = []
+    for frame, grown in ((small, 1.0), (large, 1.0), (large, 1.6)):
         tracker = Tracker(TrackOptions(provider="cpu", stills=True, budget=2.0))
         first = tracker.first_pass(frame)
+        # The astronaut 1.6 times as tall: so tall that the first pass's height is the main one.
+        first = first._replace(sizes=first.sizes * grown)
+        tracker.first_pass = lambda frame: first
         heights = tracker.photo_heights(first, frame.shape)
-        fitting_first.append(heights[0] == first.height)
+        main_is_first.append(heights[0] == first.height)
         fields = tracker._photo_fields(frame)
-        fitting = tracker.network(frame, heights[0], fresh=True, flip=False)
+        main = tracker.network(frame, heights[0], fresh=True, flip=False)
         assert (fields.grid_to_source, tuple(fields.valid)) == \
-            (fitting.grid_to_source, tuple(fitting.valid))
+            (main.grid_to_source, tuple(main.valid))
         assert fields.heatmaps.shape[1:] == fields.valid
-    # The fitting pass is a later pass for the walkers, the first pass itself for the astronaut.
-    assert fitting_first == [False, True]
+    assert main_is_first == [False, False, True]
 
 
 def test_the_budget_must_be_positive():

@@ -203,10 +203,12 @@ VARIANTS = {"fitted": averaged(fitted),
             "the whole photo's passes weighted by predicted accuracy": weighted,
             "the same, the neighbours mirrored": mirroring(lambda n: n > 0),
             "the same, every other pass mirrored": mirroring(lambda n: n % 2 == 1),
-            "the same, the fitting pass mirrored": DEFAULT,
-            "on the chip around the people, grown by 0.3": on_chip(0.3),
-            "on the chip around the people, grown by 0.15": on_chip(0.15),
-            "on the chip around the people, grown by 0.5": on_chip(0.5)}
+            "the same, the fitting pass mirrored, at the height that fits": with_globals(
+                DEFAULT, PHOTO_RUNGS_FINER=0),
+            "the same, the fitting pass mirrored, a rung finer": DEFAULT,
+            "the same, the fitting pass mirrored, two rungs finer": with_globals(
+                DEFAULT, PHOTO_RUNGS_FINER=2),
+            "on the chip around the people, grown by 0.3": on_chip(0.3)}
 
 
 # Fixed heights beside them, to measure against (Tracker._photo_fields does not run for these).

@@ -81,7 +81,8 @@ class HeightType(click.ParamType):
 
 
 HEIGHT_HELP = ("Network input height in pixels, fixed; auto: chosen from the people seen, from "
-               "the model card's ladder of heights (the card's 368 for a model without one).")
+               "the model card's ladder of heights, topped in video by the highest the budget "
+               "pays for (the card's 368 for a model without a ladder).")
 BUDGET_HELP = ("With --height auto: the network pixels a frame may cost on average, as a "
                "multiple of one pass at the card's default height (368); the summary says what "
                "was spent. --flip doubles it, --multi-scale about quintuples it.")

@@ -9,21 +9,23 @@ differ in what they average:
 - "fitted + first": that, averaged with the first pass's fields (already paid for);
 - "fitted + first, both mirrored": the first pass mirrored too (0.27x more), the fitting height
   from what is left, mirrored where that pays; all averaged;
-- "fitted + its neighbours + first, on the whole photo": the fitting pass, then the ladder's
-  rungs next to it (one above, one below, two above, ...) while the budget pays; all averaged
-  with the first pass on the fitting height's grid;
-- "... two rungs off": the same, the rungs two off the fitting height bought first (a wider
+- "fitted + its neighbours + first, on the whole photo": the main pass, a rung above the
+  fitting height where the budget pays (PHOTO_RUNGS_FINER), then the ladder's rungs next to it
+  (one above, one below, two above, ...) while the budget pays; all averaged with the first
+  pass on the main pass's grid;
+- "... two rungs off": the same, the rungs two off the main height bought first (a wider
   spread of scales, as --multi-scale's 2x apart);
 - "... weighted by predicted accuracy": each pass's fields weighted by the mean OKS the card's
   curve predicts at its height for the people found;
 - "the same, ... mirrored": some of those passes run on the mirror image instead (the same
   cost; flip-test averaging's other view bought with the budget). "The fitting pass
-  mirrored" (the first pass after the first; its first neighbour where the fitting height is
-  the first pass's) is the default, Tracker._photo_fields;
+  mirrored" (the first pass after the first; its first neighbour where the main height is
+  the first pass's) "a rung finer" is the default, Tracker._photo_fields; "at the height
+  that fits" and "two rungs finer" set PHOTO_RUNGS_FINER to 0 (stop 36's default) and 2;
 - "on the chip around the people": the passes after the first run only on the box around the
-  people the first pass found, grown by a share of its longer side, so that the budget buys
-  more of them (counted by the chip's share of the photo's pixels: AutoFocus's idea); their
-  fields are averaged with the first pass's where they lie. None mirrored.
+  people the first pass found, grown by 0.3 of its longer side, so that the budget buys more
+  of them (counted by the chip's share of the photo's pixels: AutoFocus's idea); their fields
+  are averaged with the first pass's where they lie. None mirrored.
 Ground truth: human labels, pooled OKS AP (bench.labelled's detector, each image a photo). The
 training split of train/coco (504 images, 1126 people; Model I-B ships the pretrained
 network's weights, not trained on it here, though that network may have seen its COCO
@@ -43,24 +45,28 @@ training split / labelled / held-out split:
 | fitted | 46.5 | 33.7 | 43.0 |
 | fitted + first | 47.9 | 34.1 | 46.5 |
 | fitted + first, both mirrored | 45.5 | 34.1 | 44.9 |
-| fitted + its neighbours + first, on the whole photo | 48.1 | 34.4 | 47.0 |
-| ... two rungs off | 48.0 | 34.6 | 46.9 |
-| ... weighted by predicted accuracy | 48.2 | 35.9 | 46.2 |
-| ... the neighbours mirrored | 48.5 | 35.6 | 46.1 |
-| ... every other pass mirrored | 48.4 | 35.4 | 46.7 |
-| **... the fitting pass mirrored (the default)** | **48.4** | **35.1** | **47.2** |
-| on the chip, grown by 0.15 / 0.3 / 0.5 | 45.5 / 45.7 / 46.6 | 35.3 / 36.0 / 33.4 | 46.5 / 46.7 / 48.5 |
-| fixed 368 --multi-scale --flip (about 10x the time) | 53.5 | 36.2 | 50.9 |
+| fitted + its neighbours + first, on the whole photo | 49.0 | 35.3 | 46.8 |
+| ... two rungs off | 48.4 | 34.1 | 46.3 |
+| ... weighted by predicted accuracy | 48.8 | 37.0 | 45.9 |
+| ... the neighbours mirrored | 49.0 | 33.6 | 46.6 |
+| ... every other pass mirrored | 48.9 | 33.6 | 46.7 |
+| ... the fitting pass mirrored, at the height that fits | 48.4 | 35.1 | 47.2 |
+| **... the fitting pass mirrored, a rung finer (the default)** | **48.4** | **36.9** | **48.4** |
+| ... the fitting pass mirrored, two rungs finer | 48.5 | 35.1 | 47.7 |
+| on the chip, grown by 0.3 | 46.1 | 35.5 | 46.9 |
+| fixed 368 --multi-scale --flip (about 10x the time; the run before, its code unchanged) | 53.5 | 36.2 | 50.9 |
 
 Averaging the passes beats picking one; spending the budget on the whole photo beats spending
 it on a chip around the people (the chip's AP50 falls: the passes after the first no longer
-see the people the first pass missed, and on the training split that costs 2.4 AP). Mirroring
-one of the passes instead of a plain one is free and gains 0.3-0.4 on the training split; of
-the three ways that tie there, the fitting pass mirrored is the one that gives every photo
-both views (where only the fitting pass is affordable, mirrored neighbours never run), loses
-on neither of the other sets, and has the highest AP50 of all variants on all three (70.9,
-64.1, 68.2). The distance to --multi-scale --flip stays 5.1 AP on the
-training split (1.1 and 3.7 on the small sets).
+see the people the first pass missed). Averaged with the coarse first pass, the main pass does
+better a rung above the height that fits the people alone (the curve is one pass's): 36.9
+against 35.1 on labelled, 48.4 against 47.2 on held-out, the same 48.4 on the training split,
+whose small people mostly want more than the budget pays for, so that the rung above is
+seldom affordable there. With that rung, running no pass mirrored (or the neighbours) leads by
+0.6 on the training split and trails by 1.6 on both other sets: over the three sets' 1344
+people, 0.2 for no mirroring, within the noise; the mirrored main pass stays, as it gives
+every photo both views. The distance to --multi-scale
+--flip is 5.1 AP on the training split, 2.5 on held-out, and labelled is above it.
 """
 
 import argparse

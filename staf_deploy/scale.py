@@ -11,9 +11,10 @@ A height is chosen for the people seen (fitting_height): the one where that curv
 best mean accuracy for all of them. Video (HeightChooser): the tracked people's sizes choose
 the next frames' height from the card's ladder (topped by the budget's own height), with
 hysteresis; a discovery pass at a finer height, paid for from a budget of network pixels per
-frame, finds people too small for the current height. Photos (staf_deploy.pipeline.Tracker.photo_heights): a cheap first pass, then
-a rung above the height that fits the people found (the average with the coarse first pass
-wants it finer), and its neighbours, their fields averaged.
+frame, finds people too small for the current height. Photos
+(staf_deploy.pipeline.Tracker.photo_heights): a cheap first pass, then a rung above the height
+that fits the people found (the average with the coarse first pass wants it finer), and its
+neighbours, their fields averaged.
 """
 
 from collections import Counter
@@ -104,8 +105,9 @@ class HeightChooser:
     are the ladder's rungs that `budget` (network pixels per frame, relative to the default
     height) pays for, and above them the budget's own height (budget_height): the rungs are
     1.25x apart, so the top one the budget pays for may leave a third of it unspent, and
-    spending that on every frame finds more than discovery passes do (bench
-    adaptive_scale). With no one tracked it runs at the default height. Whatever the main pass
+    spending that on every frame finds more than discovery passes do (against the teacher
+    reference, bench adaptive_scale: the README sample's MOTA 56.2 at 520, 45.8 at 464 with
+    discovery passes). With no one tracked it runs at the default height. Whatever the main pass
     leaves of the budget accumulates as credit; when the credit pays for it, the whole frame
     also runs `discovery_rungs` rungs of the ladder finer, for people too small to be seen at
     the main height.

@@ -93,7 +93,8 @@ def test_the_budgets_own_height_tops_the_ladder_where_no_rung_spends_it():
     chooser = HeightChooser(CARD, 368, 2.0, 8)
     chooser.height = 520
     assert chooser.discovery_height() == 720
-    assert chooser.next_passes() == (520, None)  # what 520 leaves of 2.0 never pays for it
+    # What 520 leaves of 2.0, 0.003 a frame, pays for one every thousand frames or so.
+    assert all(chooser.next_passes() == (520, None) for _ in range(100))
 
 
 def test_a_flapping_request_does_not_move_the_height():

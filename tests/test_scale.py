@@ -226,7 +226,7 @@ def test_a_fixed_height_runs_at_that_height_alone():
     assert tracker.network.heights() == [296]
 
 
-def test_a_photo_runs_a_first_pass_then_the_height_that_fits_its_people():
+def test_a_photo_runs_a_first_pass_then_a_height_for_its_people():
     large = cv2.imread(str(SHARED_DATA / "astronaut.png"))  # one person filling the picture
     small = first_frames(1)[0]  # the sample's walkers, 50-110 px in a 576 px frame
     for image, fits in ((large, lambda h: h < 368), (small, lambda h: h > 368)):
@@ -234,7 +234,7 @@ def test_a_photo_runs_a_first_pass_then_the_height_that_fits_its_people():
         assert tracker.track_frame(image).people
         names = list(tracker.passes.counts)
         assert names[0] == "192 first pass" and len(names) >= 2
-        assert fits(int(names[1].split()[0])), names  # the fitting pass; its neighbours follow
+        assert fits(int(names[1].split()[0])), names  # the main pass; its neighbours follow
         assert tracker.passes.pixels <= 2.0 + 1e-9
 
 

@@ -69,7 +69,8 @@ def main():
     from staf_deploy.pipeline import TrackOptions
     from staf_export.validation import coco_results, load_coco_held_out
 
-    print(machine_line(machine()), flush=True)
+    machine_name = machine_line(machine())
+    print(machine_name, flush=True)
     sets = {"labelled": load_labelled(),
             "coco-held-out": load_coco_held_out(DATA / "train" / "coco")}
     rows = []
@@ -88,10 +89,11 @@ def main():
                     keypoints, scores = detector.detect(small)
                     results += coco_results(image["id"], to_photo_pixels(
                         keypoints, small.shape, photo.shape), scores)
-                    upscales.append((fixed or 0) / small.shape[0])
+                    if fixed:
+                        upscales.append(fixed / small.shape[0])
                 figures = coco.evaluate(labelled.images, labelled.annotations, results)
                 row[set_name] = {"AP": figures["AP"], "AR": figures["AR"],
-                                 "median_upscale": float(np.median(upscales)) if fixed else None}
+                                 "median_upscale": float(np.median(upscales)) if upscales else None}
             if fixed is None:
                 row["passes"] = detector.tracker.passes.summary()
             rows.append(row)
@@ -101,7 +103,7 @@ def main():
                 for s in sets) + (f"  {row['passes']}" if fixed is None else ""), flush=True)
     if args.json:
         with open(args.json, "w") as out:
-            json.dump({"machine": machine_line(machine()), "rows": rows}, out, indent=2)
+            json.dump({"machine": machine_name, "rows": rows}, out, indent=2)
 
 
 if __name__ == "__main__":
